@@ -1,0 +1,207 @@
+//! IMC with the modified disturbance observer for dead-time plants: Dasgupta chapter 4.
+//!
+//! The plant model is G_n = g_n·e^{-θs} with g_n = K/(T s + 1). Three blocks:
+//!
+//! * the IMC controller c = g_n⁻¹·q, q = 1/(λ s + 1), in unity-feedback form
+//!   C = c/(1 − c·G_n), realized with an explicit internal model G_n driven by C's own output
+//!   u_c (§3.2.1, Fig. 3.2.2B);
+//! * the modified DOB of Fig. 4.1.1B: D̂ = Q·g_n⁻¹·y − Q·e^{-θs}·u with Q = 1/(τ s + 1)^n
+//!   and u the plant input; because the dead time multiplies Q, the inverse of the
+//!   delay-free part g_n is realizable (§4.2);
+//! * the composition u = u_c − D̂ (AADC, Fig. 4.2.2; with n = 6 the thesis calls the observer
+//!   NR-MDOB and the whole MAADC, Fig. 4.2.3).
+//!
+//! **Reading of Fig. 4.2.3.** The figure is not reproduced in the text; what the text fixes
+//! is the noise-reduction DOB of Fig. 4.2.1B, whose closed-loop relations (the thesis's
+//! T_YR = G_n G_p C/((1 + G_n C)(G_n + Q(G_p − G_n))), T_Yn = G_p Q/(G_n + Q(G_p − G_n)))
+//! hold only if C's feedback is the nominal model's output, not the measurement: then the
+//! measurement noise reaches u only through Q·g_n⁻¹, which a sixth-order Q attenuates. That
+//! is the default here (`feedback_from_model = true`). With `feedback_from_model = false`
+//! C acts on r − y (the conventional AADC of Fig. 4.2.1A/4.2.2). With the DOB switched off
+//! the controller is plain IMC on the measured error, whatever that flag says. In §4.3 the
+//! thesis builds both its AADC (Q of order 1) and its MAADC (order 6) on Fig. 4.2.3, so the
+//! two variants differ only in `q_order`.
+//!
+//! All blocks form one [`Network`]: inputs r, y (held) and the delayed u_c, u (from one
+//! [`HeldHistory`] with dead time θ); outputs u_c, D̂ and u.
+
+use crate::error::DesignError;
+use crate::held::HeldSystem;
+use crate::history::HeldHistory;
+use crate::imc::{check_gain, check_positive, fopdt_controller};
+use crate::network::{Network, NetworkBuilder};
+use crate::tf::FirstOrder;
+use serde::{Deserialize, Serialize};
+
+/// Highest filter order accepted for Q (order 6 is the thesis's NR-MDOB).
+pub const MAX_Q_ORDER: u32 = 12;
+
+/// Design of the FOPDT IMC + MDOB controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FopdtMaadcDesign {
+    /// Model gain K.
+    pub gain: f64,
+    /// Model time constant T in s.
+    pub time_constant: f64,
+    /// Model dead time θ in s.
+    pub delay: f64,
+    /// IMC filter time constant λ in s.
+    pub lambda: f64,
+    /// Whether the DOB estimate is subtracted from the plant input.
+    pub dob: bool,
+    /// DOB filter time constant τ in s.
+    pub q_tau: f64,
+    /// DOB filter order n.
+    pub q_order: u32,
+    /// With the DOB on: C's feedback is the nominal model's output (Fig. 4.2.1B/4.2.3)
+    /// instead of the measurement (Fig. 4.2.1A/4.2.2).
+    pub feedback_from_model: bool,
+}
+
+impl FopdtMaadcDesign {
+    /// The thesis's §4.3 conical-tank design: model 12.6 e^{-2.05 s}/(53.6 s + 1),
+    /// λ = 0.02, Q = 1/(0.02 s + 1) (AADC; set `q_order = 6` for the NR-MDOB MAADC).
+    pub fn conical_tank() -> Self {
+        Self {
+            gain: 12.6,
+            time_constant: 53.6,
+            delay: 2.05,
+            lambda: 0.02,
+            dob: true,
+            q_tau: 0.02,
+            q_order: 1,
+            feedback_from_model: true,
+        }
+    }
+
+    /// Checks every parameter; the error names the first bad one.
+    pub fn check(&self) -> Result<(), DesignError> {
+        check_gain(self.gain)?;
+        check_positive("time_constant", self.time_constant)?;
+        check_positive("lambda", self.lambda)?;
+        check_positive("q_tau", self.q_tau)?;
+        if !(self.delay.is_finite() && self.delay >= 0.0) {
+            return Err(DesignError::Parameter {
+                name: "delay",
+                value: self.delay,
+                expected: "a finite dead time ≥ 0",
+            });
+        }
+        if self.q_order == 0 || self.q_order > MAX_Q_ORDER {
+            return Err(DesignError::Parameter {
+                name: "q_order",
+                value: self.q_order as f64,
+                expected: "a filter order from 1 to 12 (Q·g_n⁻¹ must be proper)",
+            });
+        }
+        Ok(())
+    }
+
+    /// The controller network: inputs [r, y, u_c(t−θ), u(t−θ)], outputs [u_c, D̂, u].
+    pub fn network(&self) -> Result<Network, DesignError> {
+        self.check()?;
+        let mut net = NetworkBuilder::new(4);
+        let (r, y, uc_delayed, u_delayed) = (net.input(0), net.input(1), net.input(2), net.input(3));
+        let model = FirstOrder::lag(self.gain, self.time_constant).realize();
+        let y_model = net.block(&model, uc_delayed);
+        let feedback = if self.dob && self.feedback_from_model {
+            y_model.clone()
+        } else {
+            y
+        };
+        let c = fopdt_controller(self.gain, self.time_constant, self.lambda)?.realize();
+        let u_c = net.block(&c, r - feedback + y_model);
+        let lag = FirstOrder::lag(1.0, self.q_tau).realize();
+        let inverse = FirstOrder::lead_lag(1.0 / self.gain, self.time_constant, self.q_tau).realize();
+        let n = self.q_order as usize;
+        let q_inv_y = net.chain(
+            std::iter::once(&inverse).chain(std::iter::repeat_n(&lag, n - 1)),
+            net.input(1),
+        );
+        let q_u = net.chain(std::iter::repeat_n(&lag, n), u_delayed);
+        let d_hat = q_inv_y - q_u;
+        let u = if self.dob {
+            u_c.clone() - d_hat.clone()
+        } else {
+            u_c.clone()
+        };
+        Ok(net.build(&[u_c, d_hat, u]))
+    }
+}
+
+/// Controller outputs at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MaadcOutputs {
+    /// Plant input u = u_c − D̂ (u_c when the DOB is off).
+    pub u: f64,
+    /// IMC (feedback controller) output.
+    pub u_c: f64,
+    /// Disturbance estimate D̂ (delayed and filtered by Q·e^{-θs}).
+    pub d_hat: f64,
+}
+
+/// The running controller: design plus state.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct FopdtMaadc {
+    design: FopdtMaadcDesign,
+    system: HeldSystem,
+}
+
+impl FopdtMaadc {
+    /// A controller at rest (all states and past inputs zero).
+    pub fn new(design: FopdtMaadcDesign) -> Result<Self, DesignError> {
+        let network = design.network()?;
+        let history = HeldHistory::new(design.delay, vec![0.0, 0.0])?;
+        Ok(Self {
+            design,
+            system: HeldSystem::new(network, 2, history),
+        })
+    }
+
+    /// The design in force.
+    pub fn design(&self) -> &FopdtMaadcDesign {
+        &self.design
+    }
+
+    /// Outputs at instant `t` for setpoint `r` and measurement `y`.
+    pub fn outputs(&self, t: f64, r: f64, y: f64) -> MaadcOutputs {
+        let z = self.system.outputs(t, &[r, y]);
+        MaadcOutputs {
+            u_c: z[0],
+            d_hat: z[1],
+            u: z[2],
+        }
+    }
+
+    /// Advances from `t` to `t + h` with `r` and `y` held.
+    pub fn step(&mut self, t: f64, h: f64, r: f64, y: f64) {
+        let out = self.outputs(t, r, y);
+        self.system.step(t, h, &[r, y], &[out.u_c, out.u]);
+    }
+
+    /// Applies a retuned design of the same structure (λ, τ, DOB switch) without resetting
+    /// the state. Order, model and loop structure changes need a new controller.
+    pub fn retune(&mut self, design: FopdtMaadcDesign) -> Result<(), DesignError> {
+        let same_structure = design.q_order == self.design.q_order
+            && design.gain == self.design.gain
+            && design.time_constant == self.design.time_constant
+            && design.delay == self.design.delay
+            && design.feedback_from_model == self.design.feedback_from_model;
+        if !same_structure {
+            return Err(DesignError::Parameter {
+                name: "q_order",
+                value: design.q_order as f64,
+                expected: "only λ, q_tau and the DOB switch can change while running",
+            });
+        }
+        let network = design.network()?;
+        if !self.system.retune(network) {
+            return Err(DesignError::Degenerate {
+                element: "FOPDT MAADC".into(),
+                why: "retuned network has another structure",
+            });
+        }
+        self.design = design;
+        Ok(())
+    }
+}

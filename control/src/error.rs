@@ -1,0 +1,34 @@
+//! Typed design errors: each names the element or parameter and says why.
+
+/// Why a design or a block could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum DesignError {
+    /// A parameter is outside the range the design needs.
+    #[error("{name} = {value} is invalid: {expected}")]
+    Parameter {
+        /// Parameter name.
+        name: &'static str,
+        /// The value given.
+        value: f64,
+        /// What was expected.
+        expected: &'static str,
+    },
+    /// A transfer function has more zeros than poles.
+    #[error("{element}: improper transfer function (numerator degree {num} > denominator degree {den})")]
+    Improper {
+        /// Which element.
+        element: String,
+        /// Numerator degree.
+        num: usize,
+        /// Denominator degree.
+        den: usize,
+    },
+    /// A transfer function's denominator is zero or has a zero leading coefficient.
+    #[error("{element}: denominator is degenerate ({why})")]
+    Degenerate {
+        /// Which element.
+        element: String,
+        /// Why.
+        why: &'static str,
+    },
+}

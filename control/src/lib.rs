@@ -1,0 +1,22 @@
+//! Quell's control algorithms as plain Rust: linear blocks, dead time, filters, IMC designs,
+//! disturbance observers and their AADC/MAADC compositions (Dasgupta, chapters 3-4).
+//!
+//! Nothing here knows about FMI: a controller is a [`network::Network`] of linear blocks whose
+//! inputs are held constant between sample instants (exactly what a Co-Simulation master
+//! guarantees), advanced by the exact zero-order-hold solution of the combined system
+//! ([`propagate::HeldPropagator`]). Dead times act on held signals and are therefore exact too
+//! ([`history::HeldHistory`]).
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod aadc;
+pub mod error;
+pub mod held;
+pub mod history;
+pub mod imc;
+pub mod network;
+pub mod propagate;
+pub mod statespace;
+pub mod tf;
+
+pub use error::DesignError;

@@ -1,0 +1,93 @@
+//! Continuous-time state-space systems ẋ = A x + B u, y = C x + D u.
+
+use crate::error::DesignError;
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// A continuous-time LTI system in state-space form.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StateSpace {
+    /// State matrix (n × n).
+    pub a: DMatrix<f64>,
+    /// Input matrix (n × m).
+    pub b: DMatrix<f64>,
+    /// Output matrix (p × n).
+    pub c: DMatrix<f64>,
+    /// Feedthrough matrix (p × m).
+    pub d: DMatrix<f64>,
+}
+
+impl StateSpace {
+    /// Builds a system after checking that the dimensions agree.
+    pub fn new(
+        a: DMatrix<f64>,
+        b: DMatrix<f64>,
+        c: DMatrix<f64>,
+        d: DMatrix<f64>,
+    ) -> Result<Self, DesignError> {
+        let n = a.nrows();
+        let ok = a.ncols() == n
+            && b.nrows() == n
+            && c.ncols() == n
+            && d.nrows() == c.nrows()
+            && d.ncols() == b.ncols();
+        if !ok {
+            return Err(DesignError::Degenerate {
+                element: "state space".into(),
+                why: "matrix dimensions do not agree",
+            });
+        }
+        Ok(Self { a, b, c, d })
+    }
+
+    /// A static gain (no states).
+    pub fn gain(k: f64) -> Self {
+        Self {
+            a: DMatrix::zeros(0, 0),
+            b: DMatrix::zeros(0, 1),
+            c: DMatrix::zeros(1, 0),
+            d: DMatrix::from_element(1, 1, k),
+        }
+    }
+
+    /// Number of states.
+    pub fn states(&self) -> usize {
+        self.a.nrows()
+    }
+
+    /// Number of inputs.
+    pub fn inputs(&self) -> usize {
+        self.b.ncols()
+    }
+
+    /// Number of outputs.
+    pub fn outputs(&self) -> usize {
+        self.c.nrows()
+    }
+
+    /// Output for state `x` and input `u`.
+    pub fn output(&self, x: &DVector<f64>, u: &DVector<f64>) -> DVector<f64> {
+        &self.c * x + &self.d * u
+    }
+
+    /// Exact zero-order-hold discretization over `dt`: x⁺ = Φ x + Γ u for u constant on the
+    /// interval, from the exponential of the augmented matrix [[A, B], [0, 0]]·dt.
+    pub fn zoh(&self, dt: f64) -> (DMatrix<f64>, DMatrix<f64>) {
+        zoh(&self.a, &self.b, dt)
+    }
+}
+
+/// Φ = e^{A dt} and Γ = ∫₀^dt e^{A s} ds · B, via the matrix exponential of the augmented
+/// matrix (Van Loan), accurate to rounding for the well-conditioned sections Quell builds.
+pub fn zoh(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = a.nrows();
+    let m = b.ncols();
+    let mut aug = DMatrix::<f64>::zeros(n + m, n + m);
+    aug.view_mut((0, 0), (n, n)).copy_from(&(a * dt));
+    aug.view_mut((0, n), (n, m)).copy_from(&(b * dt));
+    let e = aug.exp();
+    (
+        e.view((0, 0), (n, n)).into_owned(),
+        e.view((0, n), (n, m)).into_owned(),
+    )
+}

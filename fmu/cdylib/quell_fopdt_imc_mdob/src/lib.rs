@@ -1,0 +1,2 @@
+//! The FopdtImcMdob FMU binary: the shared FMI glue instantiated for one model.
+quell_fmu::export_fmu!(quell_controllers::FopdtImcMdob);

@@ -1,0 +1,8 @@
+//! Controller models exported as FMUs. Each is only its declaration and its call into
+//! `quell-control`; the FMI glue is the shared runtime in `quell-fmu`.
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod fopdt_imc_mdob;
+
+pub use fopdt_imc_mdob::FopdtImcMdob;

@@ -1,0 +1,7 @@
+//! The thesis benchmark plants: Rust models (usable without FMI) and their FMU declarations.
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod fopdt;
+
+pub use fopdt::{Fopdt, FopdtPlantFmu};
