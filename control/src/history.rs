@@ -61,46 +61,67 @@ impl HeldHistory {
         self.entries.push_back((t, values.to_vec()));
     }
 
-    fn offset(&self, tk: f64, t: f64) -> f64 {
-        quantize(tk + self.delay - t)
+    /// Offset of the switching instant t_k + θ from `t`, rounded to the time quantum; an
+    /// offset within rounding noise of zero (|offset| ≤ 1e-9·h or a few ulp of t) is zero, so
+    /// a dead time that is a whole number of steps never splits a step.
+    fn offset(&self, tk: f64, t: f64, h: f64) -> f64 {
+        let raw = tk + self.delay - t;
+        let noise = (1e-9 * h).max(8.0 * f64::EPSILON * t.abs().max(tk.abs()).max(1.0));
+        if raw.abs() <= noise {
+            0.0
+        } else if (raw - h).abs() <= noise {
+            h
+        } else {
+            quantize(raw)
+        }
+    }
+
+    /// Number of records whose switching instant is at or before `t + at` (records are in
+    /// time order, so this is a binary search).
+    fn switched_by(&self, t: f64, h: f64, at: f64) -> usize {
+        self.entries
+            .partition_point(|(tk, _)| self.offset(*tk, t, h) <= at)
     }
 
     /// The delayed values at instant `t` (right-continuous).
     pub fn delayed_at(&self, t: f64) -> Vec<f64> {
-        self.entries
-            .iter()
-            .rev()
-            .find(|(tk, _)| self.offset(*tk, t) <= 0.0)
-            .map(|(_, v)| v.clone())
-            .unwrap_or_else(|| self.initial.clone())
+        match self.switched_by(t, 0.0, 0.0) {
+            0 => self.initial.clone(),
+            n => self.entries[n - 1].1.clone(),
+        }
     }
 
     /// The sub-intervals of [t, t + h) on which the delayed values are constant.
     pub fn segments(&self, t: f64, h: f64) -> Vec<Segment> {
-        let h = quantize(h);
+        let first = self.switched_by(t, h, 0.0);
+        let values = match first {
+            0 => self.initial.clone(),
+            n => self.entries[n - 1].1.clone(),
+        };
         let mut out = vec![Segment {
             offset: 0.0,
             duration: h,
-            values: self.delayed_at(t),
+            values,
         }];
-        for (tk, v) in &self.entries {
-            let offset = self.offset(*tk, t);
-            if offset > 0.0 && offset < h {
-                let last = out.last_mut().expect("at least one segment");
-                last.duration = offset - last.offset;
-                out.push(Segment {
-                    offset,
-                    duration: h - offset,
-                    values: v.clone(),
-                });
+        for (tk, v) in self.entries.iter().skip(first) {
+            let offset = self.offset(*tk, t, h);
+            if offset >= h {
+                break;
             }
+            let last = out.last_mut().expect("at least one segment");
+            last.duration = offset - last.offset;
+            out.push(Segment {
+                offset,
+                duration: h - offset,
+                values: v.clone(),
+            });
         }
         out
     }
 
     /// Drops records that can no longer influence the delayed values at or after `t`.
     pub fn prune(&mut self, t: f64) {
-        while self.entries.len() >= 2 && self.offset(self.entries[1].0, t) <= 0.0 {
+        while self.entries.len() >= 2 && self.offset(self.entries[1].0, t, 0.0) <= 0.0 {
             self.entries.pop_front();
         }
     }

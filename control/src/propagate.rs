@@ -2,9 +2,10 @@
 
 use nalgebra::{DMatrix, DVector};
 
-/// Durations are rounded to this grid (2⁻⁴⁰ s ≈ 0.9 ps) before the exponentials are formed,
-/// so that a step split at the same dead-time offset every step reuses the same matrices;
-/// the rounding moves a switching instant by under a picosecond.
+/// Dead-time switching offsets inside a step are rounded to this grid (2⁻⁴⁰ s ≈ 0.9 ps), so
+/// that a step split at the same offset every step reuses the same matrices despite rounding
+/// noise in t_k + θ − t; the rounding moves a switching instant by under a picosecond. Step
+/// sizes themselves are never rounded.
 pub const TIME_QUANTUM: f64 = 1.0 / (1u64 << 40) as f64;
 
 /// Rounds a duration to [`TIME_QUANTUM`].
@@ -33,9 +34,8 @@ impl HeldPropagator {
         }
     }
 
-    /// Advances `x` by `dt` (rounded to [`TIME_QUANTUM`]) with the input held at `w`.
+    /// Advances `x` by `dt` with the input held at `w`.
     pub fn advance(&mut self, x: &mut DVector<f64>, w: &DVector<f64>, dt: f64) {
-        let dt = quantize(dt);
         if dt <= 0.0 || x.is_empty() {
             return;
         }

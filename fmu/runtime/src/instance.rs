@@ -461,12 +461,18 @@ impl<M: Model> Instance<M> {
         Ok(indices)
     }
 
-    fn after_set(&mut self, func: &str, indices: &[usize], previous: Values) -> Status {
+    /// Whether a set of these variables retunes a running model (a parameter while stepping);
+    /// only then is the previous value store kept for a rollback.
+    fn tunes(&self, indices: &[usize]) -> bool {
+        self.sim.state == StepComplete
+            && indices
+                .iter()
+                .any(|i| self.layout.variables[*i].causality == quell_modeldescription::Causality::Parameter)
+    }
+
+    fn after_set(&mut self, func: &str, previous: Option<Values>) -> Status {
         self.sim.outputs_valid = false;
-        let tuned = indices
-            .iter()
-            .any(|i| self.layout.variables[*i].causality == quell_modeldescription::Causality::Parameter);
-        if tuned && self.sim.state == StepComplete {
+        if let Some(previous) = previous {
             if let Some(model) = &mut self.sim.model {
                 if let Err(e) = model.tune(&self.sim.values) {
                     self.sim.values = previous;
@@ -500,12 +506,12 @@ impl<M: Model> Instance<M> {
         });
         match checked {
             Ok(indices) => {
-                let previous = self.sim.values.clone();
+                let previous = self.tunes(&indices).then(|| self.sim.values.clone());
                 for (vr, x) in vrs.iter().zip(values) {
                     self.sim.values.set_real(*vr, *x);
                 }
                 self.trace(|| format!("fmi2SetReal(vr={vrs:?}, value={values:?})"));
-                self.after_set("fmi2SetReal", &indices, previous)
+                self.after_set("fmi2SetReal", previous)
             }
             Err(s) => s,
         }
@@ -524,11 +530,11 @@ impl<M: Model> Instance<M> {
         });
         match checked {
             Ok(indices) => {
-                let previous = self.sim.values.clone();
+                let previous = self.tunes(&indices).then(|| self.sim.values.clone());
                 for (vr, x) in vrs.iter().zip(values) {
                     self.sim.values.set_integer(*vr, *x);
                 }
-                self.after_set("fmi2SetInteger", &indices, previous)
+                self.after_set("fmi2SetInteger", previous)
             }
             Err(s) => s,
         }
@@ -538,11 +544,11 @@ impl<M: Model> Instance<M> {
     pub fn set_boolean(&mut self, vrs: &[u32], values: &[bool]) -> Status {
         match self.check_set("fmi2SetBoolean", Access::Boolean, vrs, |_, _| None) {
             Ok(indices) => {
-                let previous = self.sim.values.clone();
+                let previous = self.tunes(&indices).then(|| self.sim.values.clone());
                 for (vr, x) in vrs.iter().zip(values) {
                     self.sim.values.set_boolean(*vr, *x);
                 }
-                self.after_set("fmi2SetBoolean", &indices, previous)
+                self.after_set("fmi2SetBoolean", previous)
             }
             Err(s) => s,
         }
@@ -552,11 +558,11 @@ impl<M: Model> Instance<M> {
     pub fn set_string(&mut self, vrs: &[u32], values: &[String]) -> Status {
         match self.check_set("fmi2SetString", Access::String, vrs, |_, _| None) {
             Ok(indices) => {
-                let previous = self.sim.values.clone();
+                let previous = self.tunes(&indices).then(|| self.sim.values.clone());
                 for (vr, x) in vrs.iter().zip(values) {
                     self.sim.values.set_string(*vr, x.clone());
                 }
-                self.after_set("fmi2SetString", &indices, previous)
+                self.after_set("fmi2SetString", previous)
             }
             Err(s) => s,
         }

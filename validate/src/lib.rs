@@ -1,0 +1,14 @@
+//! Quell's validation harness: an FMU importer (safe unpacking, quick-xml description,
+//! libloading binding), a co-simulation master, signal sources, TOML scenarios for the thesis
+//! case studies, metrics, CSV results and the report.
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+pub mod csv;
+pub mod import;
+pub mod master;
+pub mod metrics;
+pub mod report;
+pub mod run;
+pub mod scenario;
+pub mod signal;

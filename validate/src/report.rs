@@ -1,0 +1,138 @@
+//! The report: per scenario a metrics table, the thesis's claims with verdicts, and plots
+//! like the thesis figures (SVG), collected in `report.md`.
+
+use crate::scenario::{CaseResult, ClaimResult, Scenario};
+use plotters::prelude::*;
+use std::fmt::Write as _;
+use std::path::Path;
+
+/// Most points drawn per curve (longer traces are thinned by a stride).
+const MAX_POINTS: usize = 6000;
+
+/// Draws `column` of every case over time into an SVG file.
+pub fn plot(path: &Path, title: &str, column: &str, reference: Option<&str>, results: &[CaseResult]) -> Result<(), String> {
+    let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    if let (Some(reference), Some(first)) = (reference, results.first()) {
+        if let Some(r) = first.trace.column(reference) {
+            series.push((format!("{reference} (reference)"), first.trace.time().into_iter().zip(r).collect()));
+        }
+    }
+    for r in results {
+        if let Some(y) = r.trace.column(column) {
+            series.push((r.label.clone(), r.trace.time().into_iter().zip(y).collect()));
+        }
+    }
+    if series.is_empty() {
+        return Err(format!("nothing to plot for {column}"));
+    }
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for (_, pts) in &series {
+        for (x, y) in pts {
+            x0 = x0.min(*x);
+            x1 = x1.max(*x);
+            if y.is_finite() {
+                y0 = y0.min(*y);
+                y1 = y1.max(*y);
+            }
+        }
+    }
+    let pad = ((y1 - y0) * 0.05).max(1e-9);
+    let root = SVGBackend::new(path, (960, 440)).into_drawing_area();
+    let e = |err: &dyn std::fmt::Display| err.to_string();
+    root.fill(&WHITE).map_err(|x| e(&x))?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(12)
+        .x_label_area_size(36)
+        .y_label_area_size(64)
+        .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
+        .map_err(|x| e(&x))?;
+    chart
+        .configure_mesh()
+        .x_desc("time [s]")
+        .y_desc(column)
+        .draw()
+        .map_err(|x| e(&x))?;
+    for (i, (label, pts)) in series.into_iter().enumerate() {
+        let stride = pts.len().div_ceil(MAX_POINTS).max(1);
+        let color = Palette99::pick(i).to_rgba();
+        chart
+            .draw_series(LineSeries::new(pts.into_iter().step_by(stride), color.stroke_width(1)))
+            .map_err(|x| e(&x))?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(|x| e(&x))?;
+    root.present().map_err(|x| e(&x))?;
+    Ok(())
+}
+
+/// The Markdown section of one scenario (plots are referenced relative to the report).
+pub fn section(scenario: &Scenario, results: &[CaseResult], claims: &[ClaimResult], plots: &[(String, String)]) -> String {
+    let mut s = String::new();
+    let _ = writeln!(s, "## {}\n\nThesis: {}. Step {} s, stop {} s, {:?} exchange.\n", scenario.title, scenario.thesis, scenario.step, scenario.stop, scenario.order);
+    for note in &scenario.notes {
+        let _ = writeln!(s, "- {note}");
+    }
+    if !scenario.notes.is_empty() {
+        s.push('\n');
+    }
+    for m in &scenario.metrics {
+        let _ = writeln!(
+            s,
+            "Metric `{}`: e = {} − {} over [{}, {}] s.\n\n| case | IAE | ISE | RMSE | max abs(e) | thesis |\n|---|---|---|---|---|---|",
+            m.name,
+            m.reference,
+            m.signal,
+            m.from.unwrap_or(scenario.start),
+            m.to.unwrap_or(scenario.stop)
+        );
+        for r in results {
+            if let Some(x) = r.metrics.get(&m.name) {
+                let thesis: Vec<String> = r
+                    .thesis
+                    .iter()
+                    .filter(|(k, _)| k.starts_with(&format!("{}.", m.name)))
+                    .map(|(k, v)| format!("{k} = {v}"))
+                    .collect();
+                let _ = writeln!(
+                    s,
+                    "| {} | {:.6} | {:.6} | {:.6} | {:.6} | {} |",
+                    r.label,
+                    x.iae,
+                    x.ise,
+                    x.rmse,
+                    x.max_abs,
+                    if thesis.is_empty() { "–".into() } else { thesis.join(", ") }
+                );
+            }
+        }
+        s.push('\n');
+    }
+    if !claims.is_empty() {
+        let _ = writeln!(s, "| thesis claim | metric | values | holds |\n|---|---|---|---|");
+        for c in claims {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} = {:.6} < {} = {:.6} | {} |",
+                c.claim.text,
+                c.claim.metric,
+                c.claim.smaller,
+                c.values.0,
+                c.claim.larger,
+                c.values.1,
+                if c.holds { "yes" } else { "**no**" }
+            );
+        }
+        s.push('\n');
+    }
+    for (title, file) in plots {
+        let _ = writeln!(s, "![{title}]({file})\n");
+    }
+    s
+}

@@ -1,0 +1,83 @@
+//! The main job: run every scenario in a folder and write CSVs, plots and the report.
+
+use crate::report;
+use crate::scenario::{Scenario, ScenarioError};
+use std::path::{Path, PathBuf};
+
+/// Outcome of the whole suite.
+#[derive(Debug, Default)]
+pub struct Summary {
+    /// Scenarios run.
+    pub scenarios: usize,
+    /// Cases run.
+    pub cases: usize,
+    /// Claims that hold.
+    pub claims_hold: usize,
+    /// Claims that fail, with their text.
+    pub claims_failed: Vec<String>,
+    /// The report file.
+    pub report: PathBuf,
+}
+
+/// Scenario files (`*.toml`) in `dir`, sorted by name.
+pub fn scenario_files(dir: &Path) -> Result<Vec<PathBuf>, ScenarioError> {
+    let entries = std::fs::read_dir(dir).map_err(|e| ScenarioError::Io(dir.display().to_string(), e))?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// Runs every scenario of `scenario_dir` with the FMUs of `fmu_dir`; writes results to `out`.
+pub fn run_all(scenario_dir: &Path, fmu_dir: &Path, out: &Path) -> Result<Summary, ScenarioError> {
+    let io = |p: &Path| {
+        let label = p.display().to_string();
+        move |e| ScenarioError::Io(label, e)
+    };
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    let mut summary = Summary::default();
+    let mut text = String::from("# Quell validation report\n\nEvery thesis case study co-simulated by the Quell harness with the packaged FMUs. Tables give the metrics of each case; claims are the thesis's statements checked on our numbers.\n\n");
+    for file in scenario_files(scenario_dir)? {
+        let scenario = Scenario::load(&file)?;
+        let fmus = scenario.import(fmu_dir)?;
+        let results = scenario.run(&fmus)?;
+        let dir = out.join(&scenario.name);
+        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
+        let stride = scenario
+            .output_interval
+            .map(|dt| ((dt / scenario.step).round() as usize).max(1))
+            .unwrap_or(1);
+        for r in &results {
+            let path = dir.join(format!("{}.csv", r.name));
+            let thinned = crate::master::Trace {
+                columns: r.trace.columns.clone(),
+                rows: r.trace.rows.iter().step_by(stride).cloned().collect(),
+            };
+            crate::csv::write_csv(&thinned, &path).map_err(io(&path))?;
+        }
+        let mut plots = Vec::new();
+        for m in &scenario.metrics {
+            let file = format!("{}/{}.svg", scenario.name, m.name);
+            let title = format!("{}: {}", scenario.title, m.signal);
+            report::plot(&out.join(&file), &title, &m.signal, Some(&m.reference), &results)
+                .map_err(|e| ScenarioError::Invalid(scenario.name.clone(), format!("plot: {e}")))?;
+            plots.push((title, file));
+        }
+        let claims = scenario.judge(&results);
+        for c in &claims {
+            if c.holds {
+                summary.claims_hold += 1;
+            } else {
+                summary.claims_failed.push(format!("{}: {}", scenario.name, c.claim.text));
+            }
+        }
+        text.push_str(&report::section(&scenario, &results, &claims, &plots));
+        summary.scenarios += 1;
+        summary.cases += results.len();
+    }
+    summary.report = out.join("report.md");
+    std::fs::write(&summary.report, text).map_err(io(&summary.report))?;
+    Ok(summary)
+}

@@ -1,0 +1,346 @@
+//! Scenario files (TOML): FMUs, parameters, connections, signals, step, stop time, recorded
+//! variables, metrics, cases (variants of the base setup) and the thesis's claims.
+//!
+//! Unknown keys are errors, so a typo never silently changes an experiment.
+
+use crate::import::Fmu;
+use crate::master::{Experiment, Master, MasterError, Order, Trace, Value};
+use crate::metrics::{metrics, Metrics, METRIC_NAMES};
+use crate::signal::Signal;
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// A metric definition: e = reference − signal over [from, to].
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MetricSpec {
+    /// Name used in claims and tables.
+    pub name: String,
+    /// Recorded variable judged.
+    pub signal: String,
+    /// Recorded reference variable.
+    pub reference: String,
+    /// Window start (default: start time).
+    #[serde(default)]
+    pub from: Option<f64>,
+    /// Window end (default: stop time).
+    #[serde(default)]
+    pub to: Option<f64>,
+}
+
+/// One case: the base setup with some parameters and signals changed.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Case {
+    /// Short name (file names, claims).
+    pub name: String,
+    /// Label for plots and tables.
+    pub label: String,
+    /// Parameter overrides.
+    #[serde(default)]
+    pub parameters: BTreeMap<String, toml::Value>,
+    /// Signal overrides or additions.
+    #[serde(default)]
+    pub signals: BTreeMap<String, Signal>,
+    /// Exchange order override.
+    #[serde(default)]
+    pub order: Option<Order>,
+    /// Values the thesis prints for this case, by "metric.kind" (e.g. "tracking.iae").
+    #[serde(default)]
+    pub thesis: BTreeMap<String, f64>,
+}
+
+/// A claim of the thesis checked on the results: metric(smaller) < metric(larger).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Claim {
+    /// The claim in words, with its source.
+    pub text: String,
+    /// "metric.kind", e.g. "tracking.iae".
+    pub metric: String,
+    /// Case expected to have the smaller value.
+    pub smaller: String,
+    /// Case expected to have the larger value.
+    pub larger: String,
+}
+
+/// A scenario file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scenario {
+    /// Identifier (folder name of the results).
+    pub name: String,
+    /// Title for the report.
+    pub title: String,
+    /// Thesis section and figures reproduced.
+    pub thesis: String,
+    /// Notes for the report: readings of the thesis, choices made.
+    #[serde(default)]
+    pub notes: Vec<String>,
+    /// Start time.
+    #[serde(default)]
+    pub start: f64,
+    /// Stop time.
+    pub stop: f64,
+    /// Communication step.
+    pub step: f64,
+    /// Exchange order.
+    #[serde(default)]
+    pub order: Order,
+    /// FMUs by name: path relative to the FMU folder.
+    pub fmus: BTreeMap<String, PathBuf>,
+    /// Base parameters by "fmu.variable".
+    #[serde(default)]
+    pub parameters: BTreeMap<String, toml::Value>,
+    /// Connections [from, to].
+    #[serde(default)]
+    pub connections: Vec<[String; 2]>,
+    /// Base signals by "fmu.input".
+    #[serde(default)]
+    pub signals: BTreeMap<String, Signal>,
+    /// Recorded variables.
+    pub record: Vec<String>,
+    /// Interval of the rows written to CSV (metrics always use every communication point);
+    /// default: every point.
+    #[serde(default)]
+    pub output_interval: Option<f64>,
+    /// Metrics.
+    #[serde(default)]
+    pub metrics: Vec<MetricSpec>,
+    /// Cases (at least one).
+    pub cases: Vec<Case>,
+    /// Claims checked on the results.
+    #[serde(default)]
+    pub claims: Vec<Claim>,
+}
+
+/// Why a scenario could not be loaded or run.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("{0}: {1}")]
+    Io(String, std::io::Error),
+    /// The TOML is invalid.
+    #[error("{0}: {1}")]
+    Parse(String, String),
+    /// The scenario is inconsistent.
+    #[error("scenario {0}: {1}")]
+    Invalid(String, String),
+    /// An FMU could not be imported.
+    #[error("scenario {0}: FMU {1}: {2}")]
+    Import(String, String, crate::import::ImportError),
+    /// The co-simulation failed.
+    #[error("scenario {0}, case {1}: {2}")]
+    Run(String, String, MasterError),
+}
+
+/// Results of one case.
+#[derive(Debug, Clone)]
+pub struct CaseResult {
+    /// The case's name.
+    pub name: String,
+    /// Its label.
+    pub label: String,
+    /// The trace.
+    pub trace: Trace,
+    /// Metrics by metric name.
+    pub metrics: BTreeMap<String, Metrics>,
+    /// Thesis values by "metric.kind".
+    pub thesis: BTreeMap<String, f64>,
+}
+
+/// A claim with its verdict.
+#[derive(Debug, Clone)]
+pub struct ClaimResult {
+    /// The claim.
+    pub claim: Claim,
+    /// Values of the two cases.
+    pub values: (f64, f64),
+    /// Whether it holds.
+    pub holds: bool,
+}
+
+fn value_of(v: &toml::Value) -> Result<Value, String> {
+    match v {
+        toml::Value::Float(x) => Ok(Value::Real(*x)),
+        toml::Value::Integer(i) => Ok(Value::Integer(*i)),
+        toml::Value::Boolean(b) => Ok(Value::Boolean(*b)),
+        toml::Value::String(s) => Ok(Value::String(s.clone())),
+        other => Err(format!("{other} is not a number, boolean or string")),
+    }
+}
+
+fn split_metric(s: &str) -> Option<(&str, &str)> {
+    s.rsplit_once('.')
+}
+
+impl Scenario {
+    /// Parses a scenario from TOML text and checks it.
+    pub fn parse(text: &str, label: &str) -> Result<Self, ScenarioError> {
+        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse(label.into(), e.to_string()))?;
+        s.check()?;
+        Ok(s)
+    }
+
+    /// Loads and checks a scenario file.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let label = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io(label.clone(), e))?;
+        Self::parse(&text, &label)
+    }
+
+    fn invalid(&self, why: String) -> ScenarioError {
+        ScenarioError::Invalid(self.name.clone(), why)
+    }
+
+    fn check(&self) -> Result<(), ScenarioError> {
+        Experiment {
+            start: self.start,
+            stop: self.stop,
+            step: self.step,
+            order: self.order,
+        }
+        .steps()
+        .map_err(|e| self.invalid(e.to_string()))?;
+        if self.cases.is_empty() {
+            return Err(self.invalid("no [[cases]]".into()));
+        }
+        let mut names = std::collections::BTreeSet::new();
+        for c in &self.cases {
+            if !names.insert(c.name.as_str()) {
+                return Err(self.invalid(format!("case name \"{}\" is used twice", c.name)));
+            }
+        }
+        for m in &self.metrics {
+            for v in [&m.signal, &m.reference] {
+                if !self.record.contains(v) {
+                    return Err(self.invalid(format!("metric {}: \"{v}\" is not in record", m.name)));
+                }
+            }
+        }
+        for claim in &self.claims {
+            let Some((metric, kind)) = split_metric(&claim.metric) else {
+                return Err(self.invalid(format!("claim \"{}\": metric must be <metric>.<kind>", claim.text)));
+            };
+            if !self.metrics.iter().any(|m| m.name == metric) || !METRIC_NAMES.contains(&kind) {
+                return Err(self.invalid(format!(
+                    "claim \"{}\": unknown metric {} (kinds: {})",
+                    claim.text,
+                    claim.metric,
+                    METRIC_NAMES.join(", ")
+                )));
+            }
+            for case in [&claim.smaller, &claim.larger] {
+                if !names.contains(case.as_str()) {
+                    return Err(self.invalid(format!("claim \"{}\": no case \"{case}\"", claim.text)));
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Imports every FMU of the scenario from `fmu_dir`.
+    pub fn import(&self, fmu_dir: &Path) -> Result<BTreeMap<String, Fmu>, ScenarioError> {
+        self.fmus
+            .iter()
+            .map(|(name, file)| {
+                Fmu::open(&fmu_dir.join(file))
+                    .map(|f| (name.clone(), f))
+                    .map_err(|e| ScenarioError::Import(self.name.clone(), name.clone(), e))
+            })
+            .collect()
+    }
+
+    /// Builds the master of `case` (None: the base setup) over imported FMUs.
+    pub fn master<'a>(&self, case: Option<&Case>, fmus: &'a BTreeMap<String, Fmu>) -> Result<Master<'a>, MasterError> {
+        let mut master = Master::new(fmus.iter().map(|(n, f)| (n.clone(), f)).collect());
+        let mut parameters = self.parameters.clone();
+        let mut signals = self.signals.clone();
+        if let Some(case) = case {
+            parameters.extend(case.parameters.clone());
+            signals.extend(case.signals.clone());
+        }
+        for (name, value) in &parameters {
+            let v = value_of(value).map_err(|e| MasterError::Value(format!("{name}: {e}")))?;
+            master.parameter(name, v)?;
+        }
+        for [from, to] in &self.connections {
+            master.connect(from, to)?;
+        }
+        for (to, signal) in signals {
+            master.drive(&to, signal)?;
+        }
+        for r in &self.record {
+            master.record(r)?;
+        }
+        Ok(master)
+    }
+
+    /// The experiment of `case`, optionally with another step.
+    pub fn experiment(&self, case: Option<&Case>, step: Option<f64>) -> Experiment {
+        Experiment {
+            start: self.start,
+            stop: self.stop,
+            step: step.unwrap_or(self.step),
+            order: case.and_then(|c| c.order).unwrap_or(self.order),
+        }
+    }
+
+    /// Computes the scenario's metrics on a trace.
+    pub fn metrics_of(&self, trace: &Trace) -> BTreeMap<String, Metrics> {
+        let time = trace.time();
+        self.metrics
+            .iter()
+            .filter_map(|m| {
+                let signal = trace.column(&m.signal)?;
+                let reference = trace.column(&m.reference)?;
+                let from = m.from.unwrap_or(self.start);
+                let to = m.to.unwrap_or(self.stop);
+                metrics(&time, &signal, &reference, from, to).map(|x| (m.name.clone(), x))
+            })
+            .collect()
+    }
+
+    /// Runs one case with an optional step override.
+    pub fn run_case(&self, case: &Case, fmus: &BTreeMap<String, Fmu>, step: Option<f64>) -> Result<CaseResult, ScenarioError> {
+        let err = |e| ScenarioError::Run(self.name.clone(), case.name.clone(), e);
+        let master = self.master(Some(case), fmus).map_err(err)?;
+        let trace = master.run(&self.experiment(Some(case), step)).map_err(err)?;
+        Ok(CaseResult {
+            name: case.name.clone(),
+            label: case.label.clone(),
+            metrics: self.metrics_of(&trace),
+            thesis: case.thesis.clone(),
+            trace,
+        })
+    }
+
+    /// Runs every case.
+    pub fn run(&self, fmus: &BTreeMap<String, Fmu>) -> Result<Vec<CaseResult>, ScenarioError> {
+        self.cases.iter().map(|c| self.run_case(c, fmus, None)).collect()
+    }
+
+    /// Checks every claim on the results.
+    pub fn judge(&self, results: &[CaseResult]) -> Vec<ClaimResult> {
+        self.claims
+            .iter()
+            .filter_map(|claim| {
+                let (metric, kind) = split_metric(&claim.metric)?;
+                let get = |case: &str| {
+                    results
+                        .iter()
+                        .find(|r| r.name == case)
+                        .and_then(|r| r.metrics.get(metric))
+                        .and_then(|m| m.get(kind))
+                };
+                let (a, b) = (get(&claim.smaller)?, get(&claim.larger)?);
+                Some(ClaimResult {
+                    claim: claim.clone(),
+                    values: (a, b),
+                    holds: a < b,
+                })
+            })
+            .collect()
+    }
+}

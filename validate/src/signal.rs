@@ -1,0 +1,242 @@
+//! Signal sources for scenario inputs, evaluated at communication points.
+//!
+//! Every source is right-continuous: a step at time T has its new value at t = T.
+
+use serde::{Deserialize, Serialize};
+
+/// A signal source.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "type", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum Signal {
+    /// A constant value.
+    Constant {
+        /// The value.
+        value: f64,
+    },
+    /// `before` until `time`, then `after`.
+    Step {
+        /// Switching time in s.
+        time: f64,
+        /// Value after the switch.
+        after: f64,
+        /// Value before the switch.
+        #[serde(default)]
+        before: f64,
+    },
+    /// `amplitude` on [start, start + width), 0 elsewhere; repeated every `period` if given.
+    Pulse {
+        /// First rising edge in s.
+        start: f64,
+        /// Pulse width in s.
+        width: f64,
+        /// Height.
+        amplitude: f64,
+        /// Repetition period in s.
+        #[serde(default)]
+        period: Option<f64>,
+    },
+    /// offset + amplitude for the first `duty` fraction of each period, offset − amplitude for
+    /// the rest, from `start` on (offset before).
+    Square {
+        /// Half the peak-to-peak value.
+        amplitude: f64,
+        /// Period in s.
+        period: f64,
+        /// Mean value.
+        #[serde(default)]
+        offset: f64,
+        /// Start time in s.
+        #[serde(default)]
+        start: f64,
+        /// Fraction of the period spent high.
+        #[serde(default = "half")]
+        duty: f64,
+    },
+    /// offset + amplitude·sin(omega·(t − start) + phase) from `start` on (offset before).
+    Sine {
+        /// Amplitude.
+        amplitude: f64,
+        /// Angular frequency in rad/s.
+        omega: f64,
+        /// Phase in rad.
+        #[serde(default)]
+        phase: f64,
+        /// Offset.
+        #[serde(default)]
+        offset: f64,
+        /// Start time in s.
+        #[serde(default)]
+        start: f64,
+    },
+    /// offset + slope·(t − start) from `start` on, held after `stop` if given.
+    Ramp {
+        /// Slope per s.
+        slope: f64,
+        /// Start time in s.
+        #[serde(default)]
+        start: f64,
+        /// Offset.
+        #[serde(default)]
+        offset: f64,
+        /// Time after which the value is held.
+        #[serde(default)]
+        stop: Option<f64>,
+    },
+    /// Linear interpolation between (time, value) points, held outside.
+    PiecewiseLinear {
+        /// Points in increasing time.
+        points: Vec<[f64; 2]>,
+    },
+    /// The sum of several signals.
+    Sum {
+        /// The terms.
+        terms: Vec<Signal>,
+    },
+}
+
+fn half() -> f64 {
+    0.5
+}
+
+impl Signal {
+    /// Checks the parameters; the error names the problem.
+    pub fn check(&self) -> Result<(), String> {
+        let finite = |name: &str, v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(format!("{name} = {v} is not finite"))
+            }
+        };
+        match self {
+            Signal::Constant { value } => finite("value", *value),
+            Signal::Step { time, after, before } => {
+                finite("time", *time)?;
+                finite("after", *after)?;
+                finite("before", *before)
+            }
+            Signal::Pulse { start, width, amplitude, period } => {
+                finite("start", *start)?;
+                finite("amplitude", *amplitude)?;
+                if !(width.is_finite() && *width > 0.0) {
+                    return Err(format!("pulse width = {width}; expected > 0"));
+                }
+                if let Some(p) = period {
+                    if !(p.is_finite() && *p >= *width) {
+                        return Err(format!("pulse period = {p}; expected ≥ width {width}"));
+                    }
+                }
+                Ok(())
+            }
+            Signal::Square { amplitude, period, offset, start, duty } => {
+                finite("amplitude", *amplitude)?;
+                finite("offset", *offset)?;
+                finite("start", *start)?;
+                if !(period.is_finite() && *period > 0.0) {
+                    return Err(format!("square period = {period}; expected > 0"));
+                }
+                if !(*duty > 0.0 && *duty < 1.0) {
+                    return Err(format!("square duty = {duty}; expected in (0, 1)"));
+                }
+                Ok(())
+            }
+            Signal::Sine { amplitude, omega, phase, offset, start } => {
+                finite("amplitude", *amplitude)?;
+                finite("omega", *omega)?;
+                finite("phase", *phase)?;
+                finite("offset", *offset)?;
+                finite("start", *start)
+            }
+            Signal::Ramp { slope, start, offset, stop } => {
+                finite("slope", *slope)?;
+                finite("start", *start)?;
+                finite("offset", *offset)?;
+                if let Some(s) = stop {
+                    if !(s.is_finite() && s >= start) {
+                        return Err(format!("ramp stop = {s}; expected ≥ start {start}"));
+                    }
+                }
+                Ok(())
+            }
+            Signal::PiecewiseLinear { points } => {
+                if points.is_empty() {
+                    return Err("piecewise-linear signal has no points".into());
+                }
+                for w in points.windows(2) {
+                    if !(w[1][0] >= w[0][0]) {
+                        return Err(format!("piecewise-linear times must increase ({} then {})", w[0][0], w[1][0]));
+                    }
+                }
+                points.iter().try_for_each(|p| {
+                    finite("time", p[0])?;
+                    finite("value", p[1])
+                })
+            }
+            Signal::Sum { terms } => terms.iter().try_for_each(Signal::check),
+        }
+    }
+
+    /// Value at time `t`.
+    pub fn value(&self, t: f64) -> f64 {
+        match self {
+            Signal::Constant { value } => *value,
+            Signal::Step { time, after, before } => {
+                if t >= *time {
+                    *after
+                } else {
+                    *before
+                }
+            }
+            Signal::Pulse { start, width, amplitude, period } => {
+                if t < *start {
+                    return 0.0;
+                }
+                let local = match period {
+                    Some(p) => (t - start).rem_euclid(*p),
+                    None => t - start,
+                };
+                if local < *width {
+                    *amplitude
+                } else {
+                    0.0
+                }
+            }
+            Signal::Square { amplitude, period, offset, start, duty } => {
+                if t < *start {
+                    return *offset;
+                }
+                let phase = ((t - start) / period).fract();
+                if phase < *duty {
+                    offset + amplitude
+                } else {
+                    offset - amplitude
+                }
+            }
+            Signal::Sine { amplitude, omega, phase, offset, start } => {
+                if t < *start {
+                    *offset
+                } else {
+                    offset + amplitude * (omega * (t - start) + phase).sin()
+                }
+            }
+            Signal::Ramp { slope, start, offset, stop } => {
+                let end = stop.unwrap_or(f64::INFINITY);
+                offset + slope * (t.min(end) - start).max(0.0)
+            }
+            Signal::PiecewiseLinear { points } => {
+                let first = points[0];
+                if t <= first[0] {
+                    return first[1];
+                }
+                for w in points.windows(2) {
+                    let (a, b) = (w[0], w[1]);
+                    if t < b[0] {
+                        return a[1] + (b[1] - a[1]) * (t - a[0]) / (b[0] - a[0]);
+                    }
+                }
+                points[points.len() - 1][1]
+            }
+            Signal::Sum { terms } => terms.iter().map(|s| s.value(t)).sum(),
+        }
+    }
+}
