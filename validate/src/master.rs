@@ -99,6 +99,19 @@ impl Trace {
     }
 }
 
+/// When the recorded values are read.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Recording {
+    /// At t_n after the exchange of t_n: outputs reflect the inputs of the same instant.
+    #[default]
+    AfterExchange,
+    /// At t_{n+1} right after the step, before the exchange of t_{n+1} (the row at t0 is read
+    /// after the first exchange). This is how FMPy's `simulate_fmu` and libcosim's observers
+    /// sample; use it to compare traces with them.
+    AfterStep,
+}
+
 /// Experiment settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Experiment {
@@ -110,6 +123,8 @@ pub struct Experiment {
     pub step: f64,
     /// Exchange order.
     pub order: Order,
+    /// When values are recorded.
+    pub recording: Recording,
 }
 
 impl Experiment {
@@ -376,15 +391,16 @@ impl<'a> Master<'a> {
                     }
                 }
             }
-            let mut row = Vec::with_capacity(columns.len());
-            row.push(t);
-            for (_, port) in &self.record {
-                row.push(self.call(port.fmu, t, instances[port.fmu].get_real(&[port.vr]))?[0]);
+            let after_step = experiment.recording == Recording::AfterStep;
+            if !after_step || n == 0 {
+                rows.push(self.sample(&instances, t)?);
             }
-            rows.push(row);
             if n < steps {
                 for (i, inst) in instances.iter().enumerate() {
                     self.call(i, t, inst.do_step(t, experiment.step))?;
+                }
+                if after_step {
+                    rows.push(self.sample(&instances, t0 + (n + 1) as f64 * experiment.step)?);
                 }
             }
         }
@@ -393,6 +409,15 @@ impl<'a> Master<'a> {
             self.call(i, t_end, inst.terminate())?;
         }
         Ok(Trace { columns, rows })
+    }
+
+    fn sample(&self, instances: &[Instance], t: f64) -> Result<Vec<f64>, MasterError> {
+        let mut row = Vec::with_capacity(self.record.len() + 1);
+        row.push(t);
+        for (_, port) in &self.record {
+            row.push(self.call(port.fmu, t, instances[port.fmu].get_real(&[port.vr]))?[0]);
+        }
+        Ok(row)
     }
 
     fn set_signals(&self, instances: &[Instance], t: f64) -> Result<(), MasterError> {

@@ -4,7 +4,7 @@
 //! Unknown keys are errors, so a typo never silently changes an experiment.
 
 use crate::import::Fmu;
-use crate::master::{Experiment, Master, MasterError, Order, Trace, Value};
+use crate::master::{Experiment, Master, MasterError, Order, Recording, Trace, Value};
 use crate::metrics::{metrics, Metrics, METRIC_NAMES};
 use crate::signal::Signal;
 use serde::Deserialize;
@@ -88,6 +88,9 @@ pub struct Scenario {
     /// Exchange order.
     #[serde(default)]
     pub order: Order,
+    /// When values are recorded.
+    #[serde(default)]
+    pub recording: Recording,
     /// FMUs by name: path relative to the FMU folder.
     pub fmus: BTreeMap<String, PathBuf>,
     /// Base parameters by "fmu.variable".
@@ -200,6 +203,7 @@ impl Scenario {
             stop: self.stop,
             step: self.step,
             order: self.order,
+            recording: self.recording,
         }
         .steps()
         .map_err(|e| self.invalid(e.to_string()))?;
@@ -284,6 +288,7 @@ impl Scenario {
             stop: self.stop,
             step: step.unwrap_or(self.step),
             order: case.and_then(|c| c.order).unwrap_or(self.order),
+            recording: self.recording,
         }
     }
 
@@ -300,6 +305,11 @@ impl Scenario {
                 metrics(&time, &signal, &reference, from, to).map(|x| (m.name.clone(), x))
             })
             .collect()
+    }
+
+    /// The case called `name`.
+    pub fn case(&self, name: &str) -> Option<&Case> {
+        self.cases.iter().find(|c| c.name == name)
     }
 
     /// Runs one case with an optional step override.

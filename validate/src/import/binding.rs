@@ -214,7 +214,7 @@ impl Binary {
         // SAFETY: loading runs the library's initializers; that is what importing an FMU means.
         let lib = unsafe { Library::new(path) }.map_err(|e| LoadError {
             path: path.display().to_string(),
-            reason: e.to_string(),
+            reason: format!("{e:?}"),
         })?;
         let api = Api::load(&lib);
         let missing: Vec<&'static str> = REQUIRED

@@ -65,8 +65,18 @@ fn file_uri(path: &Path) -> String {
     format!("file://{encoded}")
 }
 
-impl Fmu {
-    /// Unpacks, reads and loads the FMU at `path`.
+/// An unpacked FMU whose description has been read and checked but whose binary is not
+/// loaded: enough to inspect FMUs from any exporter.
+pub struct Package {
+    /// The parsed model description.
+    pub description: ModelDescription,
+    /// Problems the FMI 2.0 rules find in it.
+    pub problems: Vec<Problem>,
+    dir: tempfile::TempDir,
+}
+
+impl Package {
+    /// Unpacks the FMU at `path` safely and reads its model description.
     pub fn open(path: &Path) -> Result<Self, ImportError> {
         let dir = tempfile::Builder::new()
             .prefix("quell-fmu-")
@@ -75,6 +85,27 @@ impl Fmu {
         unpack::unpack(path, dir.path())?;
         let description = md::read_file(&dir.path().join("modelDescription.xml"))?;
         let problems = md::validate(&description);
+        Ok(Self {
+            description,
+            problems,
+            dir,
+        })
+    }
+
+    /// The folder it was unpacked into.
+    pub fn folder(&self) -> &Path {
+        self.dir.path()
+    }
+}
+
+impl Fmu {
+    /// Unpacks, reads and loads the FMU at `path`.
+    pub fn open(path: &Path) -> Result<Self, ImportError> {
+        let Package {
+            description,
+            problems,
+            dir,
+        } = Package::open(path)?;
         let label = path.display().to_string();
         let cs = description
             .co_simulation

@@ -1,0 +1,59 @@
+"""Shared helpers: where the packaged FMUs and the harness binary are, and how to run it."""
+import csv
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+FMU_DIR = ROOT / "target" / "fmus"
+HARNESS = ROOT / "target" / "release" / "quell-validate"
+SCENARIO = ROOT / "tests" / "scenarios" / "closed_loop_short.toml"
+
+# The cases of closed_loop_short.toml with their parameters, for the Python masters.
+CASES = {
+    "imc": {"controller.dob_enabled": False},
+    "aadc": {"controller.q_order": 1, "controller.feedback_from_model": False},
+    "maadc": {"controller.q_order": 6, "controller.q_tau": 0.05, "plant.T": 58.96},
+}
+BASE = {"plant.theta": 0.5, "controller.theta": 0.5}
+STOP, STEP = 20.0, 0.01
+
+
+def signals(t):
+    """The scenario's signals, evaluated independently of the harness."""
+    return {
+        "controller.r": 0.5 + (-0.2 if t >= 10.0 else 0.0),
+        "plant.d1": 0.3 if t >= 5.0 else 0.0,
+        "plant.d2": 0.1 * np.sin(0.5 * t),
+    }
+
+
+def fmus():
+    found = sorted(FMU_DIR.glob("*.fmu"))
+    if not found:
+        pytest.fail(f"no FMUs in {FMU_DIR}; run scripts/package.sh first")
+    return found
+
+
+def read_csv(path):
+    with open(path) as f:
+        rows = list(csv.reader(f))
+    names = [n.strip('"') for n in rows[0]]
+    data = np.array([[float(v) for v in r] for r in rows[1:]])
+    return {n: data[:, i] for i, n in enumerate(names)}
+
+
+def harness(*args):
+    """Runs the harness CLI and fails the test with its stderr if it fails."""
+    result = subprocess.run([str(HARNESS), *map(str, args)], capture_output=True, text=True)
+    if result.returncode != 0:
+        pytest.fail(f"quell-validate {' '.join(map(str, args))} failed:\n{result.stderr}")
+    return result.stdout
+
+
+def harness_case(case, tmp_path, *extra):
+    out = tmp_path / f"{case}.csv"
+    harness("case", "--scenario", SCENARIO, "--case", case, "--fmus", FMU_DIR, "--out", out, *extra)
+    return read_csv(out)
