@@ -91,3 +91,43 @@ pub fn zoh(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64) -> (DMatrix<f64>, DMatri
         e.view((0, n), (n, m)).into_owned(),
     )
 }
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use num_complex::Complex64;
+
+    /// C (sI − A)⁻¹ B + D of a SISO system, by a complex linear solve.
+    pub(crate) fn frequency_response(sys: &StateSpace, s: Complex64) -> Complex64 {
+        let n = sys.states();
+        let d = Complex64::new(sys.d[(0, 0)], 0.0);
+        if n == 0 {
+            return d;
+        }
+        let m = DMatrix::<Complex64>::from_fn(n, n, |i, j| {
+            let a = Complex64::new(-sys.a[(i, j)], 0.0);
+            if i == j {
+                a + s
+            } else {
+                a
+            }
+        });
+        let b = DVector::<Complex64>::from_fn(n, |i, _| Complex64::new(sys.b[(i, 0)], 0.0));
+        let x = m.lu().solve(&b).expect("s is not an eigenvalue");
+        (0..n).map(|j| x[j] * sys.c[(0, j)]).sum::<Complex64>() + d
+    }
+
+    #[test]
+    fn zoh_of_a_first_order_lag_is_exact() {
+        // 1/(T s + 1): x⁺ = e^{-h/T} x + (1 − e^{-h/T}) u.
+        let t = 53.6;
+        let sys = crate::tf::FirstOrder::lag(12.6, t).realize();
+        for h in [1e-3, 0.05, 1.0, 30.0] {
+            let (phi, gamma) = sys.zoh(h);
+            let want_phi = (-h / t).exp();
+            assert!((phi[(0, 0)] - want_phi).abs() <= 1e-15);
+            // B = 1 in this realization: Γ = T (1 − e^{-h/T}).
+            assert!((gamma[(0, 0)] - t * (1.0 - want_phi)).abs() <= 1e-12 * t);
+        }
+    }
+}

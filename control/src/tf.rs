@@ -200,3 +200,38 @@ impl FirstOrder {
         (s * self.b1 + self.b0) / (s * self.a1 + self.a0)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn realizations_match_the_transfer_function_on_a_log_grid() {
+        let tf = TransferFunction::new("test", &[2.0, 3.0], &[1.0, 4.0, 5.0], 0.0).unwrap();
+        let ss = tf.realize();
+        for k in -3..=3 {
+            let w = 10f64.powi(k);
+            let s = Complex64::new(0.0, w);
+            let got = crate::statespace::tests::frequency_response(&ss, s);
+            let want = tf.eval(s);
+            assert!((got - want).norm() <= 1e-12 * want.norm(), "w = {w}: {got} vs {want}");
+        }
+        let section = FirstOrder::lead_lag(1.0 / 12.6, 53.6, 0.02);
+        for k in -3..=3 {
+            let s = Complex64::new(0.0, 10f64.powi(k));
+            let got = crate::statespace::tests::frequency_response(&section.realize(), s);
+            let want = (s * 53.6 + 1.0) / ((s * 0.02 + 1.0) * 12.6);
+            assert!((got - want).norm() <= 1e-12 * want.norm());
+        }
+    }
+
+    #[test]
+    fn bad_transfer_functions_are_rejected_with_the_element_named() {
+        let e = TransferFunction::new("G12", &[1.0, 0.0, 0.0], &[1.0, 1.0], 0.0).unwrap_err();
+        assert!(e.to_string().contains("G12") && e.to_string().contains("improper"));
+        assert!(TransferFunction::new("G", &[1.0], &[0.0], 0.0).is_err());
+        assert!(TransferFunction::new("G", &[1.0], &[1.0, 1.0], -1.0).is_err());
+        assert!(TransferFunction::new("G", &[f64::NAN], &[1.0, 1.0], 0.0).is_err());
+        assert_eq!(TransferFunction::lowpass(0.02, 6).unwrap().relative_degree(), 6);
+    }
+}
