@@ -153,9 +153,10 @@ fn the_dob_estimate_converges_to_a_constant_input_disturbance() {
         design.feedback_from_model = feedback_from_model;
         let mut c = FopdtMaadc::new(design.clone()).unwrap();
         let mut plant = fopdt(design.gain, design.time_constant, design.delay);
-        let h = 0.05;
+        // The loop runs 20 ms filters: the step must stay well below them (0.05 s is unstable).
+        let h = 0.01;
         let mut last = None;
-        for i in 0..=30_000 {
+        for i in 0..=150_000 {
             let t = i as f64 * h;
             let y = plant.outputs(t, &[])[0];
             let out = c.outputs(t, 0.4, y);
