@@ -721,7 +721,8 @@ impl<M: Model> Instance<M> {
         self.expect_state(func, LIVE)?;
         let snapshot = self.saved_state(func, handle)?;
         let mut bytes = STATE_MAGIC.to_vec();
-        bincode::serialize_into(&mut bytes, &(&self.guid, snapshot))
+        bincode::serialize_into(&mut bytes, &self.guid)
+            .and_then(|()| bincode::serialize_into(&mut bytes, snapshot))
             .map_err(|e| self.fail(Status::Error, format!("{func}: cannot serialize: {e}")))?;
         Ok(bytes)
     }
@@ -736,13 +737,32 @@ impl<M: Model> Instance<M> {
                 format!("{FUNC}: {} bytes are not a serialized state of a Quell FMU", bytes.len()),
             ));
         };
-        let (guid, snapshot): (String, Snapshot<M>) = bincode::deserialize(body).map_err(|e| {
+        let mut reader = body;
+        let corrupt = |e: bincode::Error| {
             self.fail(Status::Error, format!("{FUNC}: corrupt serialized state: {e}"))
-        })?;
+        };
+        // The limit bounds every length prefix by the bytes actually given, so corrupt data
+        // cannot make the FMU allocate without bound.
+        let options = || {
+            use bincode::Options;
+            bincode::DefaultOptions::new()
+                .with_fixint_encoding()
+                .allow_trailing_bytes()
+                .with_limit(bytes.len() as u64)
+        };
+        let guid: String = bincode::Options::deserialize_from(options(), &mut reader).map_err(corrupt)?;
         if guid != self.guid {
             return Err(self.fail(
                 Status::Error,
                 format!("{FUNC}: the state belongs to FMU {guid}, not to this one ({})", self.guid),
+            ));
+        }
+        let snapshot: Snapshot<M> =
+            bincode::Options::deserialize_from(options(), &mut reader).map_err(corrupt)?;
+        if !reader.is_empty() {
+            return Err(self.fail(
+                Status::Error,
+                format!("{FUNC}: {} bytes after the end of the state", reader.len()),
             ));
         }
         let boxed = Box::new(snapshot);

@@ -3,12 +3,27 @@
 use std::io::Read;
 use std::path::Path;
 
-/// Largest size of one archive entry (a guard against zip bombs).
-pub const MAX_ENTRY_BYTES: u64 = 512 * 1024 * 1024;
-/// Largest total size of all entries.
-pub const MAX_TOTAL_BYTES: u64 = 2 * 1024 * 1024 * 1024;
-/// Most entries an archive may have.
-pub const MAX_ENTRIES: usize = 100_000;
+/// Size limits for extraction (guards against zip bombs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Limits {
+    /// Largest size of one entry in bytes.
+    pub entry_bytes: u64,
+    /// Largest total size in bytes.
+    pub total_bytes: u64,
+    /// Most entries.
+    pub entries: usize,
+}
+
+impl Default for Limits {
+    /// 512 MiB per entry, 2 GiB in all, 100 000 entries.
+    fn default() -> Self {
+        Self {
+            entry_bytes: 512 * 1024 * 1024,
+            total_bytes: 2 * 1024 * 1024 * 1024,
+            entries: 100_000,
+        }
+    }
+}
 
 /// Why an archive was rejected.
 #[derive(Debug, thiserror::Error)]
@@ -29,18 +44,24 @@ pub enum UnpackError {
     #[error("entry \"{0}\" is larger than the limit ({1} bytes)")]
     TooLarge(String, u64),
     /// Too many entries.
-    #[error("archive has {0} entries; the limit is {MAX_ENTRIES}")]
-    TooManyEntries(usize),
+    #[error("archive has {0} entries; the limit is {1}")]
+    TooManyEntries(usize, usize),
+}
+
+/// Extracts `archive` into `target` with the default [`Limits`].
+pub fn unpack(archive: &Path, target: &Path) -> Result<(), UnpackError> {
+    unpack_with(archive, target, Limits::default())
 }
 
 /// Extracts `archive` into `target`, refusing absolute paths, '..', symbolic links and
-/// oversized entries (sizes are enforced on the bytes actually inflated, not on the headers).
-pub fn unpack(archive: &Path, target: &Path) -> Result<(), UnpackError> {
+/// entries beyond `limits` (sizes are enforced on the bytes actually inflated, not on the
+/// sizes the headers claim).
+pub fn unpack_with(archive: &Path, target: &Path, limits: Limits) -> Result<(), UnpackError> {
     let label = archive.display().to_string();
     let file = std::fs::File::open(archive).map_err(|e| UnpackError::Io(label.clone(), e))?;
     let mut zip = zip::ZipArchive::new(file).map_err(|e| UnpackError::Zip(label.clone(), e))?;
-    if zip.len() > MAX_ENTRIES {
-        return Err(UnpackError::TooManyEntries(zip.len()));
+    if zip.len() > limits.entries {
+        return Err(UnpackError::TooManyEntries(zip.len(), limits.entries));
     }
     let mut total = 0u64;
     for i in 0..zip.len() {
@@ -66,23 +87,23 @@ pub fn unpack(archive: &Path, target: &Path) -> Result<(), UnpackError> {
             std::fs::create_dir_all(&path).map_err(|e| UnpackError::Io(name.clone(), e))?;
             continue;
         }
-        if entry.size() > MAX_ENTRY_BYTES {
-            return Err(UnpackError::TooLarge(name, MAX_ENTRY_BYTES));
+        if entry.size() > limits.entry_bytes {
+            return Err(UnpackError::TooLarge(name, limits.entry_bytes));
         }
         if let Some(parent) = path.parent() {
             std::fs::create_dir_all(parent).map_err(|e| UnpackError::Io(name.clone(), e))?;
         }
         let mut bytes = Vec::new();
         (&mut entry)
-            .take(MAX_ENTRY_BYTES + 1)
+            .take(limits.entry_bytes + 1)
             .read_to_end(&mut bytes)
             .map_err(|e| UnpackError::Io(name.clone(), e))?;
-        if bytes.len() as u64 > MAX_ENTRY_BYTES {
-            return Err(UnpackError::TooLarge(name, MAX_ENTRY_BYTES));
+        if bytes.len() as u64 > limits.entry_bytes {
+            return Err(UnpackError::TooLarge(name, limits.entry_bytes));
         }
         total += bytes.len() as u64;
-        if total > MAX_TOTAL_BYTES {
-            return Err(UnpackError::TooLarge(label, MAX_TOTAL_BYTES));
+        if total > limits.total_bytes {
+            return Err(UnpackError::TooLarge(label, limits.total_bytes));
         }
         std::fs::write(&path, &bytes).map_err(|e| UnpackError::Io(name.clone(), e))?;
     }

@@ -1,0 +1,62 @@
+//! Helpers for the end-to-end tests: where the packaged FMUs are.
+#![deny(unsafe_code)]
+#![warn(missing_docs)]
+
+use quell_validate::import::{Fmu, Instance, LogMessage};
+use std::path::PathBuf;
+
+/// The workspace root.
+pub fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The folder the packager writes to (`scripts/package.sh`).
+pub fn fmu_dir() -> PathBuf {
+    root().join("target/fmus")
+}
+
+/// Opens a packaged FMU by file name; panics with the remedy when it is missing.
+pub fn open(name: &str) -> Fmu {
+    let path = fmu_dir().join(name);
+    assert!(
+        path.is_file(),
+        "{} is missing: run scripts/package.sh before the tests",
+        path.display()
+    );
+    Fmu::open(&path).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+/// The controller FMU.
+pub fn controller() -> Fmu {
+    open("FopdtImcMdob.fmu")
+}
+
+/// The plant FMU.
+pub fn plant() -> Fmu {
+    open("FopdtPlant.fmu")
+}
+
+/// Value reference of `name` in `fmu`.
+pub fn vr(fmu: &Fmu, name: &str) -> u32 {
+    fmu.variable(name)
+        .unwrap_or_else(|| panic!("no variable {name}"))
+        .value_reference
+}
+
+/// An instance taken to the stepping state at t = 0 with a stop time.
+pub fn stepping(fmu: &Fmu, name: &str) -> Instance {
+    let inst = fmu.instantiate(name).expect("instantiate");
+    inst.setup_experiment(None, 0.0, Some(1000.0)).unwrap();
+    inst.enter_initialization_mode().unwrap();
+    inst.exit_initialization_mode().unwrap();
+    inst
+}
+
+/// Asserts that one of `log` mentions every string in `needles`.
+pub fn assert_logged(log: &[LogMessage], needles: &[&str]) {
+    assert!(
+        log.iter()
+            .any(|m| needles.iter().all(|n| m.message.contains(n))),
+        "no log message contains {needles:?}; log: {log:#?}"
+    );
+}

@@ -1,0 +1,126 @@
+//! FMU state: save at t, run on, restore, rerun gives identical outputs; a serialized state
+//! restored in a fresh instance continues bit for bit; foreign or corrupt states are refused.
+
+use quell_tests::{controller, plant, stepping, vr};
+use quell_validate::import::{Fmu, Instance, Status};
+
+/// Drives the controller with a deterministic measurement; returns u at each step.
+fn run(fmu: &Fmu, inst: &Instance, from: usize, to: usize, h: f64) -> Vec<f64> {
+    let (r, y, u) = (vr(fmu, "r"), vr(fmu, "y"), vr(fmu, "u"));
+    let mut out = Vec::new();
+    for n in from..to {
+        let t = n as f64 * h;
+        let measurement = 0.3 * (1.0 - (-t / 3.0).exp()) + 0.02 * (2.1 * t).sin();
+        inst.set_real(&[r, y], &[if t < 2.0 { 0.5 } else { 0.2 }, measurement]).unwrap();
+        out.push(inst.get_real(&[u]).unwrap()[0]);
+        inst.do_step(t, h).unwrap();
+    }
+    out
+}
+
+fn configured(fmu: &Fmu) -> Instance {
+    let inst = fmu.instantiate("c").unwrap();
+    inst.setup_experiment(None, 0.0, None).unwrap();
+    inst.set_integer(&[vr(fmu, "q_order")], &[6]).unwrap();
+    inst.set_real(&[vr(fmu, "theta")], &[0.37]).unwrap();
+    inst.enter_initialization_mode().unwrap();
+    inst.exit_initialization_mode().unwrap();
+    inst
+}
+
+#[test]
+fn restoring_a_saved_state_reproduces_the_run_bit_for_bit() {
+    let fmu = controller();
+    let inst = configured(&fmu);
+    let h = 0.01;
+    run(&fmu, &inst, 0, 300, h);
+    let saved = inst.get_fmu_state().unwrap();
+    let first = run(&fmu, &inst, 300, 600, h);
+    inst.set_fmu_state(&saved).unwrap();
+    let second = run(&fmu, &inst, 300, 600, h);
+    assert_eq!(first, second);
+    assert!(first.iter().any(|u| u.abs() > 1e-3));
+    inst.free_fmu_state(saved).unwrap();
+}
+
+#[test]
+fn a_serialized_state_continues_identically_in_a_fresh_instance() {
+    let fmu = controller();
+    let original = configured(&fmu);
+    let h = 0.01;
+    run(&fmu, &original, 0, 250, h);
+    let state = original.get_fmu_state().unwrap();
+    let bytes = original.serialize_fmu_state(&state).unwrap();
+    let expected = run(&fmu, &original, 250, 600, h);
+
+    let fresh = stepping(&fmu, "fresh");
+    let restored = fresh.deserialize_fmu_state(&bytes).unwrap();
+    fresh.set_fmu_state(&restored).unwrap();
+    assert_eq!(run(&fmu, &fresh, 250, 600, h), expected);
+    // The parameters travelled with the state.
+    assert_eq!(fresh.get_integer(&[vr(&fmu, "q_order")]).unwrap(), vec![6]);
+}
+
+#[test]
+fn the_plant_state_round_trips_and_variable_steps_are_supported() {
+    let fmu = plant();
+    let inst = stepping(&fmu, "p");
+    let (u, y) = (vr(&fmu, "u"), vr(&fmu, "y"));
+    let mut t = 0.0;
+    for h in [0.1, 0.5, 0.05, 1.3] {
+        inst.set_real(&[u], &[1.0]).unwrap();
+        inst.do_step(t, h).unwrap();
+        t += h;
+    }
+    let state = inst.get_fmu_state().unwrap();
+    let bytes = inst.serialize_fmu_state(&state).unwrap();
+    inst.do_step(t, 0.7).unwrap();
+    let a = inst.get_real(&[y]).unwrap();
+    let other = stepping(&fmu, "q");
+    let s = other.deserialize_fmu_state(&bytes).unwrap();
+    other.set_fmu_state(&s).unwrap();
+    other.do_step(t, 0.7).unwrap();
+    assert_eq!(other.get_real(&[y]).unwrap(), a);
+    // y = 12.6 (1 − e^{−(t − 2.05)/53.6}) for a unit step at 0.
+    let t_end = t + 0.7;
+    let want = 12.6 * (1.0 - (-(t_end - 2.05) / 53.6f64).exp());
+    assert!((a[0] - want).abs() < 1e-12, "{} vs {want}", a[0]);
+}
+
+#[test]
+fn foreign_corrupt_and_forged_states_are_refused() {
+    let (c, p) = (controller(), plant());
+    let ci = stepping(&c, "c");
+    let pi = stepping(&p, "p");
+    let ps = pi.get_fmu_state().unwrap();
+    let plant_bytes = pi.serialize_fmu_state(&ps).unwrap();
+    let e = ci.deserialize_fmu_state(&plant_bytes).unwrap_err();
+    assert_eq!(e.status, Status::Error);
+    assert!(e.messages.iter().any(|m| m.message.contains("belongs to FMU")), "{e}");
+    let e = ci.deserialize_fmu_state(b"not a state").unwrap_err();
+    assert!(e.messages.iter().any(|m| m.message.contains("not a serialized state")), "{e}");
+    let mut truncated = plant_bytes.clone();
+    truncated.truncate(20);
+    assert!(pi.deserialize_fmu_state(&truncated).is_err());
+    let e = ci.set_fmu_state(&Instance::forged_state()).unwrap_err();
+    assert!(e.messages.iter().any(|m| m.message.contains("not created by this instance")), "{e}");
+    // A state of one instance is not valid in another.
+    assert!(ci.set_fmu_state(&ps).is_err());
+    ci.do_step(0.0, 0.01).unwrap();
+}
+
+#[test]
+fn a_state_with_a_huge_length_prefix_is_refused_without_allocating() {
+    let fmu = controller();
+    let inst = stepping(&fmu, "c");
+    let s = inst.get_fmu_state().unwrap();
+    let bytes = inst.serialize_fmu_state(&s).unwrap();
+    // Header, then the GUID's u64 length: make it absurd.
+    let mut evil = bytes.clone();
+    evil[8..16].copy_from_slice(&u64::MAX.to_le_bytes());
+    assert!(inst.deserialize_fmu_state(&evil).is_err());
+    let mut evil = bytes[..8].to_vec();
+    evil.extend_from_slice(&(1u64 << 40).to_le_bytes());
+    assert!(inst.deserialize_fmu_state(&evil).is_err());
+    inst.do_step(0.0, 0.01).unwrap();
+}
