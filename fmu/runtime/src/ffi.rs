@@ -751,3 +751,85 @@ macro_rules! export_fmu {
         }
     };
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::{ModelInfo, Variable};
+    use crate::values::Values;
+    use std::sync::Mutex;
+
+    /// A model whose step panics when its input is negative.
+    #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+    struct Fragile;
+
+    impl Model for Fragile {
+        fn info() -> ModelInfo {
+            ModelInfo {
+                name: "Fragile",
+                identifier: "fragile",
+                description: "panics on demand",
+                thesis_section: "none",
+                documentation: "",
+                default_experiment: (0.0, 1.0, 0.1),
+            }
+        }
+        fn variables() -> Vec<Variable> {
+            vec![Variable::real_input("x", 0, 0.0, "input"), Variable::real_output("y", 1, "output")]
+        }
+        fn new(_: &Values) -> Result<Self, String> {
+            Ok(Fragile)
+        }
+        fn calculate_outputs(&self, _: f64, values: &mut Values) {
+            let x = values.real(0);
+            values.set_real(1, x);
+        }
+        fn do_step(&mut self, _: f64, _: f64, values: &Values) -> Result<(), String> {
+            assert!(values.real(0) >= 0.0, "negative input reached the model");
+            Ok(())
+        }
+    }
+
+    static LOG: Mutex<Vec<(i32, String)>> = Mutex::new(Vec::new());
+
+    unsafe extern "C" fn record(_: ComponentEnvironment, _: *const c_char, status: c_int, _: *const c_char, message: *const c_char) {
+        let text = unsafe { CStr::from_ptr(message) }.to_string_lossy().into_owned();
+        LOG.lock().unwrap().push((status, text));
+    }
+
+    #[test]
+    fn a_panic_becomes_fatal_and_only_free_instance_remains() {
+        let logger = unsafe {
+            std::mem::transmute::<
+                unsafe extern "C" fn(ComponentEnvironment, *const c_char, c_int, *const c_char, *const c_char),
+                CallbackLogger,
+            >(record)
+        };
+        let callbacks = CallbackFunctions {
+            logger: Some(logger),
+            allocate_memory: None,
+            free_memory: None,
+            step_finished: None,
+            component_environment: std::ptr::null_mut(),
+        };
+        let guid = CString::new(crate::describe::guid::<Fragile>()).unwrap();
+        let c = unsafe { instantiate::<Fragile>(c"f".as_ptr(), 1, guid.as_ptr(), c"".as_ptr(), &callbacks, 0, 0) };
+        assert!(!c.is_null());
+        unsafe {
+            assert_eq!(setup_experiment::<Fragile>(c, 0, 0.0, 0.0, 0, 0.0), 0);
+            assert_eq!(enter_initialization_mode::<Fragile>(c), 0);
+            assert_eq!(exit_initialization_mode::<Fragile>(c), 0);
+            assert_eq!(do_step::<Fragile>(c, 0.0, 0.1, 0), 0);
+            let vr = [0u32];
+            assert_eq!(set_real::<Fragile>(c, vr.as_ptr(), 1, [-1.0].as_ptr()), 0);
+            assert_eq!(do_step::<Fragile>(c, 0.1, 0.1, 0), Status::Fatal as c_int);
+            let mut out = [0.0];
+            assert_eq!(get_real::<Fragile>(c, vr.as_ptr(), 1, out.as_mut_ptr()), Status::Fatal as c_int);
+            assert_eq!(reset::<Fragile>(c), Status::Fatal as c_int);
+            free_instance::<Fragile>(c);
+        }
+        let log = LOG.lock().unwrap();
+        assert!(log.iter().any(|(s, m)| *s == 4 && m.contains("fmi2DoStep") && m.contains("negative input")), "{log:?}");
+        assert!(log.iter().any(|(s, m)| *s == 4 && m.contains("fmi2GetReal") && m.contains("unusable")), "{log:?}");
+    }
+}
