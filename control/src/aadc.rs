@@ -101,7 +101,8 @@ impl FopdtMaadcDesign {
     pub fn network(&self) -> Result<Network, DesignError> {
         self.check()?;
         let mut net = NetworkBuilder::new(4);
-        let (r, y, uc_delayed, u_delayed) = (net.input(0), net.input(1), net.input(2), net.input(3));
+        let (r, y, uc_delayed, u_delayed) =
+            (net.input(0), net.input(1), net.input(2), net.input(3));
         let model = FirstOrder::lag(self.gain, self.time_constant).realize();
         let y_model = net.block(&model, uc_delayed);
         let feedback = if self.dob && self.feedback_from_model {
@@ -112,7 +113,8 @@ impl FopdtMaadcDesign {
         let c = fopdt_controller(self.gain, self.time_constant, self.lambda)?.realize();
         let u_c = net.block(&c, r - feedback + y_model);
         let lag = FirstOrder::lag(1.0, self.q_tau).realize();
-        let inverse = FirstOrder::lead_lag(1.0 / self.gain, self.time_constant, self.q_tau).realize();
+        let inverse =
+            FirstOrder::lead_lag(1.0 / self.gain, self.time_constant, self.q_tau).realize();
         let n = self.q_order as usize;
         let q_inv_y = net.chain(
             std::iter::once(&inverse).chain(std::iter::repeat_n(&lag, n - 1)),

@@ -14,7 +14,9 @@ pub enum DesignError {
         expected: &'static str,
     },
     /// A transfer function has more zeros than poles.
-    #[error("{element}: improper transfer function (numerator degree {num} > denominator degree {den})")]
+    #[error(
+        "{element}: improper transfer function (numerator degree {num} > denominator degree {den})"
+    )]
     Improper {
         /// Which element.
         element: String,

@@ -11,7 +11,11 @@ use crate::tf::FirstOrder;
 /// IMC controller for the FOPDT model K e^{-θs}/(T s + 1): c(s) = (T s + 1)/(K (λ s + 1)).
 /// The thesis's §4.3 controller (53.6 s + 1)/(12.6 (0.02 s + 1)) is this with K = 12.6,
 /// T = 53.6, λ = 0.02.
-pub fn fopdt_controller(gain: f64, time_constant: f64, lambda: f64) -> Result<FirstOrder, DesignError> {
+pub fn fopdt_controller(
+    gain: f64,
+    time_constant: f64,
+    lambda: f64,
+) -> Result<FirstOrder, DesignError> {
     check_gain(gain)?;
     check_positive("time_constant", time_constant)?;
     check_positive("lambda", lambda)?;

@@ -84,7 +84,11 @@ impl NetworkBuilder {
 
     /// External input `i` as a signal.
     pub fn input(&self, i: usize) -> Signal {
-        assert!(i < self.inputs, "input {i} of a network with {} inputs", self.inputs);
+        assert!(
+            i < self.inputs,
+            "input {i} of a network with {} inputs",
+            self.inputs
+        );
         let mut s = Signal::zero();
         s.w.insert(i, 1.0);
         s

@@ -43,18 +43,14 @@ pub fn poly_mul(a: &[f64], b: &[f64]) -> Vec<f64> {
 
 /// Evaluates a polynomial (highest power first) at a complex point by Horner's rule.
 pub fn poly_eval(p: &[f64], s: Complex64) -> Complex64 {
-    p.iter()
-        .fold(Complex64::new(0.0, 0.0), |acc, c| acc * s + Complex64::new(*c, 0.0))
+    p.iter().fold(Complex64::new(0.0, 0.0), |acc, c| {
+        acc * s + Complex64::new(*c, 0.0)
+    })
 }
 
 impl TransferFunction {
     /// Builds num/den·e^{-delay s}, rejecting improper, zero and negative-delay cases.
-    pub fn new(
-        element: &str,
-        num: &[f64],
-        den: &[f64],
-        delay: f64,
-    ) -> Result<Self, DesignError> {
+    pub fn new(element: &str, num: &[f64], den: &[f64], delay: f64) -> Result<Self, DesignError> {
         let (num, den) = (trim(num), trim(den));
         if den.is_empty() {
             return Err(DesignError::Degenerate {
@@ -214,7 +210,10 @@ mod tests {
             let s = Complex64::new(0.0, w);
             let got = crate::statespace::tests::frequency_response(&ss, s);
             let want = tf.eval(s);
-            assert!((got - want).norm() <= 1e-12 * want.norm(), "w = {w}: {got} vs {want}");
+            assert!(
+                (got - want).norm() <= 1e-12 * want.norm(),
+                "w = {w}: {got} vs {want}"
+            );
         }
         let section = FirstOrder::lead_lag(1.0 / 12.6, 53.6, 0.02);
         for k in -3..=3 {
@@ -232,6 +231,11 @@ mod tests {
         assert!(TransferFunction::new("G", &[1.0], &[0.0], 0.0).is_err());
         assert!(TransferFunction::new("G", &[1.0], &[1.0, 1.0], -1.0).is_err());
         assert!(TransferFunction::new("G", &[f64::NAN], &[1.0, 1.0], 0.0).is_err());
-        assert_eq!(TransferFunction::lowpass(0.02, 6).unwrap().relative_degree(), 6);
+        assert_eq!(
+            TransferFunction::lowpass(0.02, 6)
+                .unwrap()
+                .relative_degree(),
+            6
+        );
     }
 }

@@ -75,7 +75,11 @@ fn dead_time_is_exact_for_variable_steps_and_pulses() {
     }
     for (i, h) in steps.iter().enumerate() {
         // The input is held over each step: 1 on the steps that start in [0.5, 1.7).
-        let u = if (0.5..1.7).contains(&starts[i]) { 1.0 } else { 0.0 };
+        let u = if (0.5..1.7).contains(&starts[i]) {
+            1.0
+        } else {
+            0.0
+        };
         plant.step(time, *h, &[], &[u]);
         time += h;
     }
@@ -192,5 +196,8 @@ fn designs_reject_bad_parameters_by_name() {
         .contains("lambda"));
     d.lambda = 1.0;
     d.delay = f64::NAN;
-    assert!(FopdtMaadc::new(d).unwrap_err().to_string().contains("delay"));
+    assert!(FopdtMaadc::new(d)
+        .unwrap_err()
+        .to_string()
+        .contains("delay"));
 }

@@ -63,7 +63,9 @@ fn combination_valid(causality: Causality, variability: Variability, ty: ScalarT
     use Variability as V;
     let table = match variability {
         V::Constant => matches!(causality, C::Output | C::Local),
-        V::Fixed | V::Tunable => matches!(causality, C::Parameter | C::CalculatedParameter | C::Local),
+        V::Fixed | V::Tunable => {
+            matches!(causality, C::Parameter | C::CalculatedParameter | C::Local)
+        }
         V::Discrete => matches!(causality, C::Input | C::Output | C::Local),
         V::Continuous => matches!(causality, C::Input | C::Output | C::Local | C::Independent),
     };
@@ -291,7 +293,10 @@ fn check_range(
 ) {
     if let (Some(lo), Some(hi)) = (min, max) {
         if lo > hi {
-            problems.push(problem(subject, format!("min {lo} is greater than max {hi}")));
+            problems.push(problem(
+                subject,
+                format!("min {lo} is greater than max {hi}"),
+            ));
         }
     }
     if let Some(s) = start {
@@ -323,7 +328,9 @@ fn check_value_references(vars: &[ScalarVariable], problems: &mut Vec<Problem>) 
     sorted.sort_by_key(|(k, _)| *k);
     for ((_, vr), group) in sorted {
         let names: Vec<&str> = group.iter().map(|v| v.name.as_str()).collect();
-        let same_variability = group.iter().all(|v| v.variability() == group[0].variability());
+        let same_variability = group
+            .iter()
+            .all(|v| v.variability() == group[0].variability());
         let starts = group.iter().filter(|v| v.has_start()).count();
         let inputs = group
             .iter()
@@ -380,7 +387,9 @@ fn check_structure(md: &ModelDescription, problems: &mut Vec<Problem>) {
                     if kinds.split_whitespace().count() != deps.0.len() {
                         problems.push(problem(
                             vars[u.index as usize - 1].name.as_str(),
-                            format!("{section}: dependenciesKind and dependencies differ in length"),
+                            format!(
+                                "{section}: dependenciesKind and dependencies differ in length"
+                            ),
                         ));
                     }
                 }

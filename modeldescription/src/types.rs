@@ -21,7 +21,11 @@ pub struct ModelDescription {
     #[serde(rename = "@guid")]
     pub guid: String,
     /// One-line description of the model.
-    #[serde(rename = "@description", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@description",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub description: Option<String>,
     /// Author of the model.
     #[serde(rename = "@author", skip_serializing_if = "Option::is_none", default)]
@@ -30,13 +34,21 @@ pub struct ModelDescription {
     #[serde(rename = "@version", skip_serializing_if = "Option::is_none", default)]
     pub version: Option<String>,
     /// Copyright notice.
-    #[serde(rename = "@copyright", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@copyright",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub copyright: Option<String>,
     /// License text or identifier.
     #[serde(rename = "@license", skip_serializing_if = "Option::is_none", default)]
     pub license: Option<String>,
     /// Tool that generated the FMU.
-    #[serde(rename = "@generationTool", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@generationTool",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub generation_tool: Option<String>,
     /// ISO 8601 date and time of generation.
     #[serde(
@@ -60,19 +72,39 @@ pub struct ModelDescription {
     )]
     pub number_of_event_indicators: Option<u32>,
     /// Present when the FMU supports Model Exchange; kept so foreign FMUs parse.
-    #[serde(rename = "ModelExchange", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "ModelExchange",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub model_exchange: Option<ModelExchange>,
     /// Present when the FMU supports Co-Simulation.
-    #[serde(rename = "CoSimulation", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "CoSimulation",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub co_simulation: Option<CoSimulation>,
     /// Units referenced by the variables.
-    #[serde(rename = "UnitDefinitions", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "UnitDefinitions",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub unit_definitions: Option<UnitDefinitions>,
     /// Declared types; read so foreign FMUs parse, never written by Quell.
-    #[serde(rename = "TypeDefinitions", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "TypeDefinitions",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub type_definitions: Option<TypeDefinitions>,
     /// Log categories accepted by `fmi2SetDebugLogging`.
-    #[serde(rename = "LogCategories", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "LogCategories",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub log_categories: Option<LogCategories>,
     /// Default start/stop time, tolerance and step size.
     #[serde(
@@ -234,7 +266,11 @@ pub struct Category {
     #[serde(rename = "@name")]
     pub name: String,
     /// What the category reports.
-    #[serde(rename = "@description", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@description",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub description: Option<String>,
 }
 
@@ -242,13 +278,21 @@ pub struct Category {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct DefaultExperiment {
     /// Start time in s.
-    #[serde(rename = "@startTime", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@startTime",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub start_time: Option<f64>,
     /// Stop time in s.
     #[serde(rename = "@stopTime", skip_serializing_if = "Option::is_none", default)]
     pub stop_time: Option<f64>,
     /// Relative tolerance.
-    #[serde(rename = "@tolerance", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@tolerance",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub tolerance: Option<f64>,
     /// Communication step size in s.
     #[serde(rename = "@stepSize", skip_serializing_if = "Option::is_none", default)]
@@ -323,13 +367,25 @@ pub struct ScalarVariable {
     #[serde(rename = "@valueReference")]
     pub value_reference: u32,
     /// What the variable is.
-    #[serde(rename = "@description", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@description",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub description: Option<String>,
     /// Causality; absent means local.
-    #[serde(rename = "@causality", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@causality",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub causality: Option<Causality>,
     /// Variability; absent means continuous.
-    #[serde(rename = "@variability", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@variability",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub variability: Option<Variability>,
     /// Initial; absent means the default of the causality/variability pair.
     #[serde(rename = "@initial", skip_serializing_if = "Option::is_none", default)]
@@ -354,7 +410,11 @@ pub struct ScalarVariable {
     #[serde(rename = "String", skip_serializing_if = "Option::is_none", default)]
     pub string: Option<StringAttributes>,
     /// Enumeration attributes.
-    #[serde(rename = "Enumeration", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "Enumeration",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub enumeration: Option<EnumerationAttributes>,
 }
 
@@ -427,7 +487,11 @@ impl ScalarVariable {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct RealAttributes {
     /// Name of a SimpleType.
-    #[serde(rename = "@declaredType", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@declaredType",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub declared_type: Option<String>,
     /// Physical quantity.
     #[serde(rename = "@quantity", skip_serializing_if = "Option::is_none", default)]
@@ -436,7 +500,11 @@ pub struct RealAttributes {
     #[serde(rename = "@unit", skip_serializing_if = "Option::is_none", default)]
     pub unit: Option<String>,
     /// Default display unit.
-    #[serde(rename = "@displayUnit", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@displayUnit",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub display_unit: Option<String>,
     /// Relative quantity (no offset in unit conversion).
     #[serde(
@@ -455,13 +523,21 @@ pub struct RealAttributes {
     #[serde(rename = "@nominal", skip_serializing_if = "Option::is_none", default)]
     pub nominal: Option<f64>,
     /// Unbounded (no relative error control).
-    #[serde(rename = "@unbounded", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@unbounded",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub unbounded: Option<bool>,
     /// Start value.
     #[serde(rename = "@start", skip_serializing_if = "Option::is_none", default)]
     pub start: Option<f64>,
     /// Index of the state this is the derivative of (Model Exchange).
-    #[serde(rename = "@derivative", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@derivative",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub derivative: Option<u32>,
     /// State can be reinitialized at events (Model Exchange).
     #[serde(rename = "@reinit", skip_serializing_if = "Option::is_none", default)]
@@ -472,7 +548,11 @@ pub struct RealAttributes {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct IntegerAttributes {
     /// Name of a SimpleType.
-    #[serde(rename = "@declaredType", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@declaredType",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub declared_type: Option<String>,
     /// Physical quantity.
     #[serde(rename = "@quantity", skip_serializing_if = "Option::is_none", default)]
@@ -492,7 +572,11 @@ pub struct IntegerAttributes {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct BooleanAttributes {
     /// Name of a SimpleType.
-    #[serde(rename = "@declaredType", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@declaredType",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub declared_type: Option<String>,
     /// Start value.
     #[serde(rename = "@start", skip_serializing_if = "Option::is_none", default)]
@@ -503,7 +587,11 @@ pub struct BooleanAttributes {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
 pub struct StringAttributes {
     /// Name of a SimpleType.
-    #[serde(rename = "@declaredType", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@declaredType",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub declared_type: Option<String>,
     /// Start value.
     #[serde(rename = "@start", skip_serializing_if = "Option::is_none", default)]
@@ -537,10 +625,18 @@ pub struct ModelStructure {
     #[serde(rename = "Outputs", skip_serializing_if = "Option::is_none", default)]
     pub outputs: Option<Unknowns>,
     /// State derivatives (Model Exchange).
-    #[serde(rename = "Derivatives", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "Derivatives",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub derivatives: Option<Unknowns>,
     /// Unknowns computed during initialization.
-    #[serde(rename = "InitialUnknowns", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "InitialUnknowns",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub initial_unknowns: Option<Unknowns>,
 }
 
@@ -559,7 +655,11 @@ pub struct Unknown {
     #[serde(rename = "@index")]
     pub index: u32,
     /// 1-based indices of the knowns it depends on; absent means "all".
-    #[serde(rename = "@dependencies", skip_serializing_if = "Option::is_none", default)]
+    #[serde(
+        rename = "@dependencies",
+        skip_serializing_if = "Option::is_none",
+        default
+    )]
     pub dependencies: Option<IndexList>,
     /// Kind of each dependency (dependent, constant, fixed, tunable, discrete).
     #[serde(

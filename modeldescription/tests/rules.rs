@@ -120,7 +120,10 @@ fn foreign_descriptions_with_unknown_elements_and_aliases_parse() {
 </fmiModelDescription>"#;
     let md = read(xml).unwrap();
     assert_eq!(md.model_variables.variables.len(), 4);
-    assert_eq!(md.model_structure.outputs.as_ref().unwrap().unknowns[0].dependencies, Some(IndexList(vec![])));
+    assert_eq!(
+        md.model_structure.outputs.as_ref().unwrap().unknowns[0].dependencies,
+        Some(IndexList(vec![]))
+    );
     assert!(problems_of(&md).is_empty(), "{:?}", problems_of(&md));
 }
 
@@ -134,7 +137,10 @@ fn an_empty_initial_unknowns_list_is_a_problem_naming_the_output() {
 
 #[test]
 fn malformed_xml_and_other_versions_are_read_errors() {
-    assert!(matches!(read("<fmiModelDescription"), Err(ReadError::Xml(_))));
+    assert!(matches!(
+        read("<fmiModelDescription"),
+        Err(ReadError::Xml(_))
+    ));
     let v1 = write(&valid()).replace("fmiVersion=\"2.0\"", "fmiVersion=\"1.0\"");
     assert!(matches!(read(&v1), Err(ReadError::Version(_))));
     let bad_index = write(&valid()).replace("dependencies=\"1\"", "dependencies=\"one\"");
@@ -179,7 +185,13 @@ fn rule_start_required_and_forbidden() {
     md.model_variables.variables[1].real.as_mut().unwrap().start = Some(1.0);
     assert_problem(&md, "y", "start value is not allowed");
     let mut md = valid();
-    md.model_variables.variables.push(real("time", 7, Causality::Independent, Variability::Continuous, Some(0.0)));
+    md.model_variables.variables.push(real(
+        "time",
+        7,
+        Causality::Independent,
+        Variability::Continuous,
+        Some(0.0),
+    ));
     assert_problem(&md, "time", "start value is not allowed");
 }
 
@@ -196,7 +208,11 @@ fn rule_range_unit_and_nominal() {
     md.model_variables.variables[2].real.as_mut().unwrap().unit = Some("m".into());
     assert_problem(&md, "k", "unit \"m\"");
     let mut md = valid();
-    md.model_variables.variables[2].real.as_mut().unwrap().nominal = Some(0.0);
+    md.model_variables.variables[2]
+        .real
+        .as_mut()
+        .unwrap()
+        .nominal = Some(0.0);
     assert_problem(&md, "k", "nominal");
 }
 
@@ -226,8 +242,20 @@ fn rule_one_type_element_and_one_independent() {
     md.model_variables.variables[2].real = None;
     assert_problem(&md, "k", "no type element");
     let mut md = valid();
-    md.model_variables.variables.push(real("t1", 7, Causality::Independent, Variability::Continuous, None));
-    md.model_variables.variables.push(real("t2", 8, Causality::Independent, Variability::Continuous, None));
+    md.model_variables.variables.push(real(
+        "t1",
+        7,
+        Causality::Independent,
+        Variability::Continuous,
+        None,
+    ));
+    md.model_variables.variables.push(real(
+        "t2",
+        8,
+        Causality::Independent,
+        Variability::Continuous,
+        None,
+    ));
     assert_problem(&md, "ModelVariables", "independent");
 }
 
@@ -237,25 +265,41 @@ fn rule_model_structure_indices_valid_and_complete() {
     md.model_structure.outputs = Some(Unknowns { unknowns: vec![] });
     assert_problem(&md, "y", "missing from ModelStructure/Outputs");
     let mut md = valid();
-    md.model_structure.outputs.as_mut().unwrap().unknowns.push(Unknown {
-        index: 9,
-        ..Default::default()
-    });
+    md.model_structure
+        .outputs
+        .as_mut()
+        .unwrap()
+        .unknowns
+        .push(Unknown {
+            index: 9,
+            ..Default::default()
+        });
     assert_problem(&md, "ModelStructure/Outputs", "index 9");
     let mut md = valid();
-    md.model_structure.outputs.as_mut().unwrap().unknowns[0].dependencies = Some(IndexList(vec![7]));
+    md.model_structure.outputs.as_mut().unwrap().unknowns[0].dependencies =
+        Some(IndexList(vec![7]));
     assert_problem(&md, "y", "dependency 7");
     let mut md = valid();
-    md.model_structure.outputs.as_mut().unwrap().unknowns.push(Unknown {
-        index: 1,
-        ..Default::default()
-    });
+    md.model_structure
+        .outputs
+        .as_mut()
+        .unwrap()
+        .unknowns
+        .push(Unknown {
+            index: 1,
+            ..Default::default()
+        });
     assert_problem(&md, "u", "causality is not output");
     let mut md = valid();
-    md.model_structure.initial_unknowns.as_mut().unwrap().unknowns.push(Unknown {
-        index: 3,
-        ..Default::default()
-    });
+    md.model_structure
+        .initial_unknowns
+        .as_mut()
+        .unwrap()
+        .unknowns
+        .push(Unknown {
+            index: 3,
+            ..Default::default()
+        });
     assert_problem(&md, "k", "InitialUnknowns but is not");
 }
 

@@ -129,33 +129,62 @@ impl Model for FopdtPlantFmu {
     fn variables() -> Vec<Variable> {
         vec![
             Variable::real_input("u", vr::U, 0.0, "Plant input (manipulated variable)"),
-            Variable::real_input("d1", vr::D1, 0.0, "Process disturbance, added to the plant input"),
-            Variable::real_input("d2", vr::D2, 0.0, "Output (measurement) disturbance, added to the output"),
-            Variable::real_input("n", vr::N, 0.0, "Measurement noise, added to the sensor reading only"),
-            Variable::real_output("y", vr::Y, "Plant output y = y_process + d2").depends_on(&["d2"]),
-            Variable::real_output("y_measured", vr::Y_MEASURED, "Sensor reading y + n").depends_on(&["d2", "n"]),
-            Variable::real_output("y_process", vr::Y_PROCESS, "Process output G(u + d1)").depends_on(&[]),
+            Variable::real_input(
+                "d1",
+                vr::D1,
+                0.0,
+                "Process disturbance, added to the plant input",
+            ),
+            Variable::real_input(
+                "d2",
+                vr::D2,
+                0.0,
+                "Output (measurement) disturbance, added to the output",
+            ),
+            Variable::real_input(
+                "n",
+                vr::N,
+                0.0,
+                "Measurement noise, added to the sensor reading only",
+            ),
+            Variable::real_output("y", vr::Y, "Plant output y = y_process + d2")
+                .depends_on(&["d2"]),
+            Variable::real_output("y_measured", vr::Y_MEASURED, "Sensor reading y + n")
+                .depends_on(&["d2", "n"]),
+            Variable::real_output("y_process", vr::Y_PROCESS, "Process output G(u + d1)")
+                .depends_on(&[]),
             Variable::real_parameter("K", vr::K, 12.6, "Plant gain K"),
-            Variable::real_parameter("T", vr::T, 53.6, "Plant time constant T").unit("s").min(1e-9),
-            Variable::real_parameter("theta", vr::THETA, 2.05, "Plant dead time theta").unit("s").min(0.0),
+            Variable::real_parameter("T", vr::T, 53.6, "Plant time constant T")
+                .unit("s")
+                .min(1e-9),
+            Variable::real_parameter("theta", vr::THETA, 2.05, "Plant dead time theta")
+                .unit("s")
+                .min(0.0),
         ]
     }
 
     fn new(values: &Values) -> Result<Self, String> {
-        Fopdt::new(values.real(vr::K), values.real(vr::T), values.real(vr::THETA))
-            .map(|plant| Self { plant })
-            .map_err(|e| e.to_string())
+        Fopdt::new(
+            values.real(vr::K),
+            values.real(vr::T),
+            values.real(vr::THETA),
+        )
+        .map(|plant| Self { plant })
+        .map_err(|e| e.to_string())
     }
 
     fn calculate_outputs(&self, t: f64, values: &mut Values) {
-        let out = self.plant.outputs(t, values.real(vr::D2), values.real(vr::N));
+        let out = self
+            .plant
+            .outputs(t, values.real(vr::D2), values.real(vr::N));
         values.set_real(vr::Y, out.y);
         values.set_real(vr::Y_MEASURED, out.y_measured);
         values.set_real(vr::Y_PROCESS, out.y_process);
     }
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<(), String> {
-        self.plant.step(t, h, values.real(vr::U), values.real(vr::D1));
+        self.plant
+            .step(t, h, values.real(vr::U), values.real(vr::D1));
         Ok(())
     }
 }

@@ -34,11 +34,24 @@ fn aadc_rejects_better_than_imc_and_fig_4_2_3_aadc_is_imc() {
         iae(&aadc_nr),
         iae(&maadc)
     );
-    assert!(iae(&aadc) < 0.5 * iae(&imc), "AADC must reject clearly better than IMC");
-    assert!(iae(&aadc) < iae(&maadc), "NR-MDOB gives up low-frequency rejection");
+    assert!(
+        iae(&aadc) < 0.5 * iae(&imc),
+        "AADC must reject clearly better than IMC"
+    );
+    assert!(
+        iae(&aadc) < iae(&maadc),
+        "NR-MDOB gives up low-frequency rejection"
+    );
     // u = c r − q g⁻¹ (y − G_n u) in both: the traces agree to rounding.
-    let (a, b) = (imc.trace.column("plant.y").unwrap(), aadc_nr.trace.column("plant.y").unwrap());
-    let worst = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
+    let (a, b) = (
+        imc.trace.column("plant.y").unwrap(),
+        aadc_nr.trace.column("plant.y").unwrap(),
+    );
+    let worst = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
     assert!(worst < 1e-9, "IMC and Fig. 4.2.3 AADC differ by {worst}");
     // The DOB estimate follows the equivalent input disturbance d1 + g⁻¹·d2 (delayed by θ):
     // 0 before the step at 50 s, 0.3 after it, plus g⁻¹·d2 whose amplitude is
@@ -51,7 +64,11 @@ fn aadc_rejects_better_than_imc_and_fig_4_2_3_aadc_is_imc() {
         assert!(at(time).abs() < ripple + 0.005, "D̂({time}) = {}", at(time));
     }
     for time in [120.0, 200.0, 400.0] {
-        assert!((at(time) - 0.3).abs() < ripple + 0.005, "D̂({time}) = {}", at(time));
+        assert!(
+            (at(time) - 0.3).abs() < ripple + 0.005,
+            "D̂({time}) = {}",
+            at(time)
+        );
     }
 }
 
@@ -59,16 +76,26 @@ fn aadc_rejects_better_than_imc_and_fig_4_2_3_aadc_is_imc() {
 fn with_noise_nr_mdob_maadc_beats_aadc_and_imc_also_off_nominal() {
     let s = scenario();
     let fmus = s.import(&fmu_dir()).unwrap();
-    let results: Vec<CaseResult> = ["imc_noise", "aadc_noise", "maadc_noise", "maadc_noise_t_minus_10", "maadc_noise_t_plus_10"]
-        .iter()
-        .map(|c| run(&s, &fmus, c, None))
-        .collect();
+    let results: Vec<CaseResult> = [
+        "imc_noise",
+        "aadc_noise",
+        "maadc_noise",
+        "maadc_noise_t_minus_10",
+        "maadc_noise_t_plus_10",
+    ]
+    .iter()
+    .map(|c| run(&s, &fmus, c, None))
+    .collect();
     for r in &results {
         println!("{}: IAE {:.6}", r.name, iae(r));
     }
     let (imc, aadc) = (iae(&results[0]), iae(&results[1]));
     for maadc in &results[2..] {
-        assert!(iae(maadc) < 0.2 * imc && iae(maadc) < 0.2 * aadc, "{}", maadc.name);
+        assert!(
+            iae(maadc) < 0.2 * imc && iae(maadc) < 0.2 * aadc,
+            "{}",
+            maadc.name
+        );
     }
     // All the thesis claims of the scenario file hold on these numbers too.
     let mut all: Vec<CaseResult> = results;
@@ -76,7 +103,11 @@ fn with_noise_nr_mdob_maadc_beats_aadc_and_imc_also_off_nominal() {
         all.push(run(&s, &fmus, c, None));
     }
     for claim in s.judge(&all) {
-        assert!(claim.holds, "claim fails: {} ({:?})", claim.claim.text, claim.values);
+        assert!(
+            claim.holds,
+            "claim fails: {} ({:?})",
+            claim.claim.text, claim.values
+        );
     }
 }
 
@@ -98,9 +129,18 @@ fn steady_state_reaches_the_setpoint_independently_of_the_step() {
             name: name.into(),
             label: name.into(),
             parameters: BTreeMap::from([
-                ("controller.q_order".to_string(), toml::Value::Integer(q_order)),
-                ("controller.dob_enabled".to_string(), toml::Value::Boolean(dob)),
-                ("controller.feedback_from_model".to_string(), toml::Value::Boolean(from_model)),
+                (
+                    "controller.q_order".to_string(),
+                    toml::Value::Integer(q_order),
+                ),
+                (
+                    "controller.dob_enabled".to_string(),
+                    toml::Value::Boolean(dob),
+                ),
+                (
+                    "controller.feedback_from_model".to_string(),
+                    toml::Value::Boolean(from_model),
+                ),
             ]),
             signals: BTreeMap::from([("plant.d2".to_string(), Signal::Constant { value: 0.0 })]),
             order: None,
@@ -115,8 +155,15 @@ fn steady_state_reaches_the_setpoint_independently_of_the_step() {
             })
             .collect();
         let (y, u) = settled[0];
-        println!("{name}: y(1500) = {y:.12}, u(1500) = {u:.12}, h/2: {:?}", settled[1]);
-        assert!((y - 0.3).abs() < 1e-8, "{name}: steady-state error {}", y - 0.3);
+        println!(
+            "{name}: y(1500) = {y:.12}, u(1500) = {u:.12}, h/2: {:?}",
+            settled[1]
+        );
+        assert!(
+            (y - 0.3).abs() < 1e-8,
+            "{name}: steady-state error {}",
+            y - 0.3
+        );
         // u settles on r/K − d1 = 0.3/12.6 − 0.3.
         assert!((u - (0.3 / 12.6 - 0.3)).abs() < 1e-8, "{name}: u = {u}");
         assert!((settled[1].0 - y).abs() < 1e-9 && (settled[1].1 - u).abs() < 1e-9);
@@ -137,7 +184,12 @@ fn results_converge_as_the_communication_step_halves() {
     s.stop = 200.0;
     let fmus = s.import(&fmu_dir()).unwrap();
     let steps = [1e-3, 5e-4, 2.5e-4, 1.25e-4];
-    let series = |case: &str| -> Vec<f64> { steps.iter().map(|h| iae(&run(&s, &fmus, case, Some(*h)))).collect() };
+    let series = |case: &str| -> Vec<f64> {
+        steps
+            .iter()
+            .map(|h| iae(&run(&s, &fmus, case, Some(*h))))
+            .collect()
+    };
     let diff = |v: &[f64]| -> Vec<f64> { v.windows(2).map(|w| w[0] - w[1]).collect() };
 
     let imc = series("imc");
@@ -149,11 +201,17 @@ fn results_converge_as_the_communication_step_halves() {
     println!("IMC R1 = {r1:?}\nIMC R2 = {r2:?}");
     for w in diff(&imc).windows(2) {
         let ratio = w[0] / w[1];
-        assert!((1.9..2.1).contains(&ratio), "IAE difference ratio {ratio}, expected 2 (first order)");
+        assert!(
+            (1.9..2.1).contains(&ratio),
+            "IAE difference ratio {ratio}, expected 2 (first order)"
+        );
     }
     let d1 = diff(&r1);
     let ratio = d1[0] / d1[1];
-    assert!((3.6..4.4).contains(&ratio), "R1 difference ratio {ratio}, expected 4 (second order)");
+    assert!(
+        (3.6..4.4).contains(&ratio),
+        "R1 difference ratio {ratio}, expected 4 (second order)"
+    );
     let spread = ((r2[1] - r2[0]) / r2[1]).abs();
     println!("IMC: relative change of R2 as h halves: {spread:e}");
     assert!(spread < 1e-6, "extrapolated IAE moves by {spread:e}");
@@ -162,7 +220,10 @@ fn results_converge_as_the_communication_step_halves() {
     let d = diff(&maadc);
     println!("MAADC IAE {maadc:?}, differences {d:?}");
     for w in d.windows(2) {
-        assert!(w[1].abs() < w[0].abs(), "MAADC differences must shrink: {d:?}");
+        assert!(
+            w[1].abs() < w[0].abs(),
+            "MAADC differences must shrink: {d:?}"
+        );
     }
     let last = d[d.len() - 2] / d[d.len() - 1];
     assert!((1.8..2.6).contains(&last), "MAADC difference ratio {last}");

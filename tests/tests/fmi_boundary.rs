@@ -6,14 +6,22 @@
 use quell_tests::{assert_logged, controller, plant, stepping, vr};
 use quell_validate::import::{Instance, Status};
 
-fn status<T: std::fmt::Debug>(r: Result<T, quell_validate::import::CallError>) -> (Status, Vec<String>) {
+fn status<T: std::fmt::Debug>(
+    r: Result<T, quell_validate::import::CallError>,
+) -> (Status, Vec<String>) {
     match r {
         Ok(_) => (Status::Ok, vec![]),
-        Err(e) => (e.status, e.messages.into_iter().map(|m| m.message).collect()),
+        Err(e) => (
+            e.status,
+            e.messages.into_iter().map(|m| m.message).collect(),
+        ),
     }
 }
 
-fn expect_error<T: std::fmt::Debug>(r: Result<T, quell_validate::import::CallError>, needles: &[&str]) {
+fn expect_error<T: std::fmt::Debug>(
+    r: Result<T, quell_validate::import::CallError>,
+    needles: &[&str],
+) {
     let (s, log) = status(r);
     assert_eq!(s, Status::Error, "expected fmi2Error");
     assert!(
@@ -42,11 +50,19 @@ fn instantiate_checks_type_guid_and_callbacks() {
     let mut args = fmu.instantiate_args("c");
     args.guid = "{00000000-0000-0000-0000-000000000000}".into();
     let e = Instance::instantiate(fmu.binary(), &args).unwrap_err();
-    assert!(e.messages.iter().any(|m| m.message.contains("fmi2Instantiate") && m.message.contains("GUID")), "{e}");
+    assert!(
+        e.messages
+            .iter()
+            .any(|m| m.message.contains("fmi2Instantiate") && m.message.contains("GUID")),
+        "{e}"
+    );
     let mut args = fmu.instantiate_args("c");
     args.fmu_type = 0;
     let e = Instance::instantiate(fmu.binary(), &args).unwrap_err();
-    assert!(e.messages.iter().any(|m| m.message.contains("fmuType = 0")), "{e}");
+    assert!(
+        e.messages.iter().any(|m| m.message.contains("fmuType = 0")),
+        "{e}"
+    );
     let mut args = fmu.instantiate_args("c");
     args.null_callbacks = true;
     assert!(Instance::instantiate(fmu.binary(), &args).is_err());
@@ -61,18 +77,30 @@ fn calls_in_the_wrong_state_are_rejected_and_logged() {
     let inst = fmu.instantiate("c").unwrap();
     expect_error(inst.get_real(&[u]), &["fmi2GetReal", "Instantiated"]);
     expect_error(inst.do_step(0.0, 0.1), &["fmi2DoStep", "Instantiated"]);
-    expect_error(inst.exit_initialization_mode(), &["fmi2ExitInitializationMode", "Instantiated"]);
+    expect_error(
+        inst.exit_initialization_mode(),
+        &["fmi2ExitInitializationMode", "Instantiated"],
+    );
     expect_error(inst.terminate(), &["fmi2Terminate"]);
     inst.setup_experiment(None, 0.0, None).unwrap();
     inst.enter_initialization_mode().unwrap();
-    expect_error(inst.setup_experiment(None, 0.0, None), &["fmi2SetupExperiment", "InitializationMode"]);
-    expect_error(inst.enter_initialization_mode(), &["fmi2EnterInitializationMode"]);
+    expect_error(
+        inst.setup_experiment(None, 0.0, None),
+        &["fmi2SetupExperiment", "InitializationMode"],
+    );
+    expect_error(
+        inst.enter_initialization_mode(),
+        &["fmi2EnterInitializationMode"],
+    );
     expect_error(inst.do_step(0.0, 0.1), &["fmi2DoStep"]);
     inst.exit_initialization_mode().unwrap();
     inst.do_step(0.0, 0.1).unwrap();
     inst.terminate().unwrap();
     expect_error(inst.do_step(0.1, 0.1), &["fmi2DoStep", "Terminated"]);
-    expect_error(inst.set_real(&[vr(&fmu, "r")], &[1.0]), &["fmi2SetReal", "Terminated"]);
+    expect_error(
+        inst.set_real(&[vr(&fmu, "r")], &[1.0]),
+        &["fmi2SetReal", "Terminated"],
+    );
     // Getters stay allowed after terminate, and reset leads back to a fresh instance.
     assert!(inst.get_real(&[u]).is_ok());
     inst.reset().unwrap();
@@ -102,15 +130,34 @@ fn nan_inf_and_out_of_range_inputs_are_rejected_and_nothing_is_lost() {
     let inst = stepping(&fmu, "c");
     inst.set_real(&[r, y], &[0.5, 0.1]).unwrap();
     let before = inst.get_real(&[r, y, u]).unwrap();
-    expect_error(inst.set_real(&[r, y], &[0.7, f64::NAN]), &["fmi2SetReal", "\"y\"", "NaN"]);
-    expect_error(inst.set_real(&[y], &[f64::INFINITY]), &["fmi2SetReal", "inf"]);
-    assert_eq!(inst.get_real(&[r, y, u]).unwrap(), before, "a rejected call changes nothing");
+    expect_error(
+        inst.set_real(&[r, y], &[0.7, f64::NAN]),
+        &["fmi2SetReal", "\"y\"", "NaN"],
+    );
+    expect_error(
+        inst.set_real(&[y], &[f64::INFINITY]),
+        &["fmi2SetReal", "inf"],
+    );
+    assert_eq!(
+        inst.get_real(&[r, y, u]).unwrap(),
+        before,
+        "a rejected call changes nothing"
+    );
     // Parameters: below the declared minimum, or a forbidden set while stepping.
     let fresh = fmu.instantiate("c2").unwrap();
     let q_order = vr(&fmu, "q_order");
-    expect_error(fresh.set_integer(&[q_order], &[0]), &["fmi2SetInteger", "q_order", "outside"]);
-    expect_error(fresh.set_real(&[vr(&fmu, "lambda")], &[-1.0]), &["lambda", "outside"]);
-    expect_error(inst.set_real(&[vr(&fmu, "K")], &[2.0]), &["fmi2SetReal", "\"K\"", "tunable"]);
+    expect_error(
+        fresh.set_integer(&[q_order], &[0]),
+        &["fmi2SetInteger", "q_order", "outside"],
+    );
+    expect_error(
+        fresh.set_real(&[vr(&fmu, "lambda")], &[-1.0]),
+        &["lambda", "outside"],
+    );
+    expect_error(
+        inst.set_real(&[vr(&fmu, "K")], &[2.0]),
+        &["fmi2SetReal", "\"K\"", "tunable"],
+    );
     expect_error(inst.set_real(&[u], &[2.0]), &["fmi2SetReal", "\"u\""]);
     expect_error(inst.set_integer(&[q_order], &[3]), &["q_order"]);
     // The instance continues as if nothing happened.
@@ -129,7 +176,8 @@ fn tunable_parameters_retune_while_stepping() {
     inst.set_real(&[vr(&fmu, "lambda")], &[0.04]).unwrap();
     let u1 = inst.get_real(&[u]).unwrap()[0];
     assert!((u1 - 0.5 * 53.6 / (12.6 * 0.04)).abs() < 1e-9, "{u1}");
-    inst.set_boolean(&[vr(&fmu, "dob_enabled")], &[false]).unwrap();
+    inst.set_boolean(&[vr(&fmu, "dob_enabled")], &[false])
+        .unwrap();
     inst.do_step(0.0, 0.01).unwrap();
 }
 
@@ -137,10 +185,20 @@ fn tunable_parameters_retune_while_stepping() {
 fn bad_steps_are_rejected_and_the_instance_goes_on() {
     let fmu = plant();
     let inst = stepping(&fmu, "p");
-    expect_error(inst.do_step(0.0, 0.0), &["fmi2DoStep", "communicationStepSize = 0"]);
+    expect_error(
+        inst.do_step(0.0, 0.0),
+        &["fmi2DoStep", "communicationStepSize = 0"],
+    );
     expect_error(inst.do_step(0.0, -1.0), &["fmi2DoStep", "-1"]);
     expect_error(inst.do_step(0.0, f64::NAN), &["fmi2DoStep", "NaN"]);
-    expect_error(inst.do_step(0.5, 0.1), &["fmi2DoStep", "currentCommunicationPoint = 0.5", "current time 0"]);
+    expect_error(
+        inst.do_step(0.5, 0.1),
+        &[
+            "fmi2DoStep",
+            "currentCommunicationPoint = 0.5",
+            "current time 0",
+        ],
+    );
     inst.do_step(0.0, 0.1).unwrap();
     inst.do_step(0.1, 0.25).unwrap();
     expect_error(inst.do_step(0.35, 2000.0), &["stopTime"]);
@@ -154,9 +212,21 @@ fn bad_steps_are_rejected_and_the_instance_goes_on() {
 fn unsupported_calls_fail_loudly() {
     let fmu = controller();
     let inst = stepping(&fmu, "c");
-    expect_error(inst.get_directional_derivative(2, 0, 1.0), &["fmi2GetDirectionalDerivative", "providesDirectionalDerivative=false"]);
-    expect_error(inst.set_real_input_derivative(0, 1, 1.0), &["fmi2SetRealInputDerivatives", "canInterpolateInputs"]);
-    expect_error(inst.get_real_output_derivative(2, 1), &["fmi2GetRealOutputDerivatives"]);
+    expect_error(
+        inst.get_directional_derivative(2, 0, 1.0),
+        &[
+            "fmi2GetDirectionalDerivative",
+            "providesDirectionalDerivative=false",
+        ],
+    );
+    expect_error(
+        inst.set_real_input_derivative(0, 1, 1.0),
+        &["fmi2SetRealInputDerivatives", "canInterpolateInputs"],
+    );
+    expect_error(
+        inst.get_real_output_derivative(2, 1),
+        &["fmi2GetRealOutputDerivatives"],
+    );
     expect_error(inst.cancel_step(), &["fmi2CancelStep", "synchronously"]);
     inst.do_step(0.0, 0.01).unwrap();
 }
@@ -178,12 +248,18 @@ fn null_arrays_with_a_length_are_rejected() {
 fn debug_logging_honours_categories() {
     let fmu = controller();
     let inst = stepping(&fmu, "c");
-    expect_error(inst.set_debug_logging(true, &["logNonsense"]), &["fmi2SetDebugLogging", "logNonsense", "logCalls"]);
+    expect_error(
+        inst.set_debug_logging(true, &["logNonsense"]),
+        &["fmi2SetDebugLogging", "logNonsense", "logCalls"],
+    );
     inst.do_step(0.0, 0.01).unwrap();
     assert!(inst.take_log().is_empty(), "no debug messages unless asked");
     inst.set_debug_logging(true, &["logCalls"]).unwrap();
     inst.do_step(0.01, 0.01).unwrap();
-    assert_logged(&inst.take_log(), &["fmi2DoStep", "currentCommunicationPoint=0.01"]);
+    assert_logged(
+        &inst.take_log(),
+        &["fmi2DoStep", "currentCommunicationPoint=0.01"],
+    );
     inst.set_debug_logging(false, &[]).unwrap();
     inst.do_step(0.02, 0.01).unwrap();
     assert!(inst.take_log().is_empty());
@@ -200,7 +276,10 @@ fn a_parameter_the_model_rejects_keeps_initialization_mode() {
     let inst = fmu.instantiate("c").unwrap();
     inst.set_real(&[vr(&fmu, "K")], &[0.0]).unwrap();
     inst.enter_initialization_mode().unwrap();
-    expect_error(inst.exit_initialization_mode(), &["fmi2ExitInitializationMode", "gain", "initialization mode"]);
+    expect_error(
+        inst.exit_initialization_mode(),
+        &["fmi2ExitInitializationMode", "gain", "initialization mode"],
+    );
     inst.set_real(&[vr(&fmu, "K")], &[12.6]).unwrap();
     inst.exit_initialization_mode().unwrap();
     inst.do_step(0.0, 0.01).unwrap();

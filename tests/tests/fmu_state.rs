@@ -11,7 +11,8 @@ fn run(fmu: &Fmu, inst: &Instance, from: usize, to: usize, h: f64) -> Vec<f64> {
     for n in from..to {
         let t = n as f64 * h;
         let measurement = 0.3 * (1.0 - (-t / 3.0).exp()) + 0.02 * (2.1 * t).sin();
-        inst.set_real(&[r, y], &[if t < 2.0 { 0.5 } else { 0.2 }, measurement]).unwrap();
+        inst.set_real(&[r, y], &[if t < 2.0 { 0.5 } else { 0.2 }, measurement])
+            .unwrap();
         out.push(inst.get_real(&[u]).unwrap()[0]);
         inst.do_step(t, h).unwrap();
     }
@@ -96,14 +97,29 @@ fn foreign_corrupt_and_forged_states_are_refused() {
     let plant_bytes = pi.serialize_fmu_state(&ps).unwrap();
     let e = ci.deserialize_fmu_state(&plant_bytes).unwrap_err();
     assert_eq!(e.status, Status::Error);
-    assert!(e.messages.iter().any(|m| m.message.contains("belongs to FMU")), "{e}");
+    assert!(
+        e.messages
+            .iter()
+            .any(|m| m.message.contains("belongs to FMU")),
+        "{e}"
+    );
     let e = ci.deserialize_fmu_state(b"not a state").unwrap_err();
-    assert!(e.messages.iter().any(|m| m.message.contains("not a serialized state")), "{e}");
+    assert!(
+        e.messages
+            .iter()
+            .any(|m| m.message.contains("not a serialized state")),
+        "{e}"
+    );
     let mut truncated = plant_bytes.clone();
     truncated.truncate(20);
     assert!(pi.deserialize_fmu_state(&truncated).is_err());
     let e = ci.set_fmu_state(&Instance::forged_state()).unwrap_err();
-    assert!(e.messages.iter().any(|m| m.message.contains("not created by this instance")), "{e}");
+    assert!(
+        e.messages
+            .iter()
+            .any(|m| m.message.contains("not created by this instance")),
+        "{e}"
+    );
     // A state of one instance is not valid in another.
     assert!(ci.set_fmu_state(&ps).is_err());
     ci.do_step(0.0, 0.01).unwrap();

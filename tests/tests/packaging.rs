@@ -18,16 +18,29 @@ fn read_entry(name: &str, entry: &str) -> String {
     let file = std::fs::File::open(fmu_dir().join(name)).unwrap();
     let mut zip = zip::ZipArchive::new(file).unwrap();
     let mut text = String::new();
-    zip.by_name(entry).unwrap().read_to_string(&mut text).unwrap();
+    zip.by_name(entry)
+        .unwrap()
+        .read_to_string(&mut text)
+        .unwrap();
     text
 }
 
 #[test]
 fn archives_hold_description_binary_and_documentation() {
-    for (fmu, id) in [("FopdtImcMdob.fmu", "quell_fopdt_imc_mdob"), ("FopdtPlant.fmu", "quell_fopdt_plant")] {
+    for (fmu, id) in [
+        ("FopdtImcMdob.fmu", "quell_fopdt_imc_mdob"),
+        ("FopdtPlant.fmu", "quell_fopdt_plant"),
+    ] {
         let names = entries(fmu);
-        for expected in ["modelDescription.xml".to_string(), format!("binaries/linux64/{id}.so"), "documentation/index.html".to_string()] {
-            assert!(names.contains(&expected), "{fmu} lacks {expected}: {names:?}");
+        for expected in [
+            "modelDescription.xml".to_string(),
+            format!("binaries/linux64/{id}.so"),
+            "documentation/index.html".to_string(),
+        ] {
+            assert!(
+                names.contains(&expected),
+                "{fmu} lacks {expected}: {names:?}"
+            );
         }
     }
 }
@@ -40,11 +53,21 @@ fn the_description_is_the_declaration_and_is_valid() {
     let mut packaged = c.description.clone();
     packaged.generation_date_and_time = None;
     assert_eq!(packaged, model_description::<FopdtImcMdob>(None));
-    let names: Vec<&str> = c.description.model_variables.variables.iter().map(|v| v.name.as_str()).collect();
+    let names: Vec<&str> = c
+        .description
+        .model_variables
+        .variables
+        .iter()
+        .map(|v| v.name.as_str())
+        .collect();
     let declared: Vec<&str> = FopdtImcMdob::variables().iter().map(|v| v.name).collect();
     assert_eq!(names, declared);
     let cs = c.description.co_simulation.as_ref().unwrap();
-    assert!(cs.can_handle_variable_communication_step_size && cs.can_get_and_set_fmu_state && cs.can_serialize_fmu_state);
+    assert!(
+        cs.can_handle_variable_communication_step_size
+            && cs.can_get_and_set_fmu_state
+            && cs.can_serialize_fmu_state
+    );
     assert!(!cs.provides_directional_derivative && !cs.can_interpolate_inputs);
 }
 
@@ -61,6 +84,10 @@ fn documentation_names_the_thesis_section_and_every_variable() {
     let html = read_entry("FopdtImcMdob.fmu", "documentation/index.html");
     assert!(html.contains("§4.3"));
     for v in FopdtImcMdob::variables() {
-        assert!(html.contains(&format!("<code>{}</code>", v.name)), "{}", v.name);
+        assert!(
+            html.contains(&format!("<code>{}</code>", v.name)),
+            "{}",
+            v.name
+        );
     }
 }

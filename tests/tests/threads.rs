@@ -25,5 +25,8 @@ fn parallel_instances_are_independent() {
         handles.into_iter().map(|h| h.join().unwrap()).collect()
     });
     assert_eq!(sequential, parallel);
-    assert_ne!(sequential[0], sequential[1], "the cases differ, so mixing them up would show");
+    assert_ne!(
+        sequential[0], sequential[1],
+        "the cases differ, so mixing them up would show"
+    );
 }

@@ -31,7 +31,8 @@ fn fmu_step(fmu: &Fmu, q_order: i32, steps: usize) -> f64 {
     let mut sink = 0.0;
     for n in 0..steps {
         let t = n as f64 * h;
-        inst.set_real(&[r, y], &[0.5, 0.4 * (1.0 - (-t).exp())]).unwrap();
+        inst.set_real(&[r, y], &[0.5, 0.4 * (1.0 - (-t).exp())])
+            .unwrap();
         sink += inst.get_real(&[u]).unwrap()[0];
         inst.do_step(t, h).unwrap();
     }
@@ -58,21 +59,33 @@ fn rust_step(q_order: u32, steps: usize) -> f64 {
 
 fn main() {
     let fmu_dir = root().join("target/fmus");
-    let controller = Fmu::open(&fmu_dir.join("FopdtImcMdob.fmu")).expect("run scripts/package.sh first");
+    let controller =
+        Fmu::open(&fmu_dir.join("FopdtImcMdob.fmu")).expect("run scripts/package.sh first");
     let steps = 200_000;
     for q in [1, 6] {
         fmu_step(&controller, q, 10_000);
-        println!("controller FMU, Q order {q}: {:.0} ns per doStep (with one set and one get)", fmu_step(&controller, q, steps));
-        println!("controller in Rust, Q order {q}: {:.0} ns per step", rust_step(q as u32, steps));
+        println!(
+            "controller FMU, Q order {q}: {:.0} ns per doStep (with one set and one get)",
+            fmu_step(&controller, q, steps)
+        );
+        println!(
+            "controller in Rust, Q order {q}: {:.0} ns per step",
+            rust_step(q as u32, steps)
+        );
     }
     let mut s = Scenario::load(&root().join("tests/scenarios/closed_loop_short.toml")).unwrap();
     s.stop = 100.0;
     let fmus = s.import(&fmu_dir).unwrap();
     for case in ["aadc", "maadc"] {
         let start = Instant::now();
-        let r = s.run_case(s.case(case).unwrap(), &fmus, Some(1e-3)).unwrap();
+        let r = s
+            .run_case(s.case(case).unwrap(), &fmus, Some(1e-3))
+            .unwrap();
         let secs = start.elapsed().as_secs_f64();
         let n = r.trace.rows.len() - 1;
-        println!("closed loop {case}: {:.0} steps/s ({n} steps in {secs:.2} s)", n as f64 / secs);
+        println!(
+            "closed loop {case}: {:.0} steps/s ({n} steps in {secs:.2} s)",
+            n as f64 / secs
+        );
     }
 }

@@ -31,7 +31,10 @@ pub fn write_csv(trace: &Trace, path: &Path) -> std::io::Result<()> {
 pub fn parse_csv(text: &str) -> Result<Trace, String> {
     let mut lines = text.lines();
     let header = lines.next().ok_or("empty CSV")?;
-    let columns: Vec<String> = header.split(',').map(|c| c.trim().trim_matches('"').to_string()).collect();
+    let columns: Vec<String> = header
+        .split(',')
+        .map(|c| c.trim().trim_matches('"').to_string())
+        .collect();
     let mut rows = Vec::new();
     for (n, line) in lines.enumerate() {
         if line.trim().is_empty() {
@@ -40,7 +43,12 @@ pub fn parse_csv(text: &str) -> Result<Trace, String> {
         let row: Result<Vec<f64>, _> = line.split(',').map(|v| v.trim().parse::<f64>()).collect();
         let row = row.map_err(|e| format!("line {}: {e}", n + 2))?;
         if row.len() != columns.len() {
-            return Err(format!("line {}: {} values for {} columns", n + 2, row.len(), columns.len()));
+            return Err(format!(
+                "line {}: {} values for {} columns",
+                n + 2,
+                row.len(),
+                columns.len()
+            ));
         }
         rows.push(row);
     }

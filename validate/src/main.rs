@@ -34,14 +34,19 @@ impl Args {
             let Some(name) = flag.strip_prefix("--") else {
                 return Err(format!("unexpected argument \"{flag}\""));
             };
-            let value = args.next().ok_or_else(|| format!("--{name} needs a value"))?;
+            let value = args
+                .next()
+                .ok_or_else(|| format!("--{name} needs a value"))?;
             options.entry(name.to_string()).or_default().push(value);
         }
         Ok(Self { options })
     }
 
     fn get(&self, name: &str) -> Option<&str> {
-        self.options.get(name).and_then(|v| v.last()).map(String::as_str)
+        self.options
+            .get(name)
+            .and_then(|v| v.last())
+            .map(String::as_str)
     }
 
     fn path(&self, name: &str, default: &str) -> PathBuf {
@@ -49,12 +54,16 @@ impl Args {
     }
 
     fn required(&self, name: &str) -> Result<&str, String> {
-        self.get(name).ok_or_else(|| format!("--{name} is required"))
+        self.get(name)
+            .ok_or_else(|| format!("--{name} is required"))
     }
 
     fn number(&self, name: &str) -> Result<Option<f64>, String> {
         self.get(name)
-            .map(|v| v.parse::<f64>().map_err(|_| format!("--{name} {v}: not a number")))
+            .map(|v| {
+                v.parse::<f64>()
+                    .map_err(|_| format!("--{name} {v}: not a number"))
+            })
             .transpose()
     }
 
@@ -72,7 +81,9 @@ impl Args {
             None => Ok(None),
             Some("after-exchange") => Ok(Some(Recording::AfterExchange)),
             Some("after-step") => Ok(Some(Recording::AfterStep)),
-            Some(other) => Err(format!("--recording {other}: expected after-exchange or after-step")),
+            Some(other) => Err(format!(
+                "--recording {other}: expected after-exchange or after-step"
+            )),
         }
     }
 }
@@ -99,13 +110,18 @@ fn run_all(args: &Args) -> Result<(), String> {
 }
 
 fn case(args: &Args) -> Result<(), String> {
-    let scenario = Scenario::load(Path::new(args.required("scenario")?)).map_err(|e| e.to_string())?;
+    let scenario =
+        Scenario::load(Path::new(args.required("scenario")?)).map_err(|e| e.to_string())?;
     let name = args.required("case")?;
     let case = scenario
         .case(name)
         .ok_or_else(|| format!("scenario {} has no case \"{name}\"", scenario.name))?;
-    let fmus = scenario.import(&args.path("fmus", "target/fmus")).map_err(|e| e.to_string())?;
-    let master = scenario.master(Some(case), &fmus).map_err(|e| e.to_string())?;
+    let fmus = scenario
+        .import(&args.path("fmus", "target/fmus"))
+        .map_err(|e| e.to_string())?;
+    let master = scenario
+        .master(Some(case), &fmus)
+        .map_err(|e| e.to_string())?;
     let mut experiment = scenario.experiment(Some(case), args.number("step")?);
     if let Some(order) = args.order()? {
         experiment.order = order;
@@ -114,7 +130,8 @@ fn case(args: &Args) -> Result<(), String> {
         experiment.recording = recording;
     }
     let trace = master.run(&experiment).map_err(|e| e.to_string())?;
-    quell_validate::csv::write_csv(&trace, Path::new(args.required("out")?)).map_err(|e| e.to_string())
+    quell_validate::csv::write_csv(&trace, Path::new(args.required("out")?))
+        .map_err(|e| e.to_string())
 }
 
 fn parse_value(text: &str) -> Value {
@@ -136,7 +153,9 @@ fn simulate(args: &Args) -> Result<(), String> {
         let (name, value) = assignment
             .split_once('=')
             .ok_or_else(|| format!("--set {assignment}: expected name=value"))?;
-        master.parameter(&format!("fmu.{name}"), parse_value(value)).map_err(|e| e.to_string())?;
+        master
+            .parameter(&format!("fmu.{name}"), parse_value(value))
+            .map_err(|e| e.to_string())?;
     }
     if let Some(input) = args.get("input") {
         let text = std::fs::read_to_string(input).map_err(|e| format!("{input}: {e}"))?;
@@ -152,7 +171,9 @@ fn simulate(args: &Args) -> Result<(), String> {
     }
     if let Some(list) = args.get("record") {
         for name in list.split(',').filter(|s| !s.is_empty()) {
-            master.record(&format!("fmu.{name}")).map_err(|e| e.to_string())?;
+            master
+                .record(&format!("fmu.{name}"))
+                .map_err(|e| e.to_string())?;
         }
     }
     let experiment = Experiment {
@@ -168,7 +189,8 @@ fn simulate(args: &Args) -> Result<(), String> {
             *c = stripped.to_string();
         }
     }
-    quell_validate::csv::write_csv(&trace, Path::new(args.required("out")?)).map_err(|e| e.to_string())
+    quell_validate::csv::write_csv(&trace, Path::new(args.required("out")?))
+        .map_err(|e| e.to_string())
 }
 
 fn inspect(args: &Args) -> Result<(), String> {
@@ -184,7 +206,10 @@ fn inspect(args: &Args) -> Result<(), String> {
     }
     match Fmu::open(path) {
         Ok(fmu) => {
-            println!("binary: loaded, fmi2GetVersion = {}", fmu.binary().version().unwrap_or_default());
+            println!(
+                "binary: loaded, fmi2GetVersion = {}",
+                fmu.binary().version().unwrap_or_default()
+            );
             println!("missing functions: {:?}", fmu.binary().missing_functions());
         }
         Err(e) => println!("binary: not loaded: {e}"),

@@ -51,7 +51,9 @@ pub enum MasterError {
     #[error("{0}")]
     Value(String),
     /// Connections form a loop of direct feedthrough.
-    #[error("algebraic loop: the outputs of connections {0:?} depend directly on each other's inputs")]
+    #[error(
+        "algebraic loop: the outputs of connections {0:?} depend directly on each other's inputs"
+    )]
     AlgebraicLoop(Vec<String>),
     /// An FMU call failed.
     #[error("FMU \"{fmu}\" at t = {time}: {error}")]
@@ -130,7 +132,10 @@ pub struct Experiment {
 impl Experiment {
     /// Number of steps: (stop − start)/h, which must be a whole number up to 1e-9.
     pub fn steps(&self) -> Result<u64, MasterError> {
-        let ok = self.start.is_finite() && self.stop.is_finite() && self.step.is_finite() && self.step > 0.0;
+        let ok = self.start.is_finite()
+            && self.stop.is_finite()
+            && self.step.is_finite()
+            && self.step > 0.0;
         if !ok || self.stop <= self.start {
             return Err(MasterError::Settings(format!(
                 "start = {}, stop = {}, step = {}: expected finite start < stop and step > 0",
@@ -176,19 +181,32 @@ impl<'a> Master<'a> {
         let (fmu_name, var) = qualified.split_once('.').ok_or_else(|| {
             MasterError::Name(format!("\"{qualified}\": expected <fmu>.<variable>"))
         })?;
-        let fmu = self.names.iter().position(|n| n == fmu_name).ok_or_else(|| {
-            MasterError::Name(format!(
-                "\"{qualified}\": no FMU called \"{fmu_name}\" (FMUs: {})",
-                self.names.join(", ")
-            ))
-        })?;
+        let fmu = self
+            .names
+            .iter()
+            .position(|n| n == fmu_name)
+            .ok_or_else(|| {
+                MasterError::Name(format!(
+                    "\"{qualified}\": no FMU called \"{fmu_name}\" (FMUs: {})",
+                    self.names.join(", ")
+                ))
+            })?;
         let v = self.fmus[fmu].variable(var).ok_or_else(|| {
-            MasterError::Name(format!("\"{qualified}\": FMU \"{fmu_name}\" has no variable \"{var}\""))
+            MasterError::Name(format!(
+                "\"{qualified}\": FMU \"{fmu_name}\" has no variable \"{var}\""
+            ))
         })?;
         let ty = v.scalar_type().ok_or_else(|| {
             MasterError::Name(format!("\"{qualified}\": the variable has no single type"))
         })?;
-        Ok((Port { fmu, vr: v.value_reference }, ty, v.causality()))
+        Ok((
+            Port {
+                fmu,
+                vr: v.value_reference,
+            },
+            ty,
+            v.causality(),
+        ))
     }
 
     /// Sets a parameter (or input start value) before initialization.
@@ -197,7 +215,10 @@ impl<'a> Master<'a> {
         let fits = matches!(
             (ty, &value),
             (ScalarType::Real, Value::Real(_) | Value::Integer(_))
-                | (ScalarType::Integer | ScalarType::Enumeration, Value::Integer(_))
+                | (
+                    ScalarType::Integer | ScalarType::Enumeration,
+                    Value::Integer(_)
+                )
                 | (ScalarType::Boolean, Value::Boolean(_))
                 | (ScalarType::String, Value::String(_))
         );
@@ -208,10 +229,13 @@ impl<'a> Master<'a> {
         }
         if let Value::Real(x) = value {
             if !x.is_finite() {
-                return Err(MasterError::Value(format!("\"{qualified}\" = {x} is not finite")));
+                return Err(MasterError::Value(format!(
+                    "\"{qualified}\" = {x} is not finite"
+                )));
             }
         }
-        self.parameters.push((port, ty, value, qualified.to_string()));
+        self.parameters
+            .push((port, ty, value, qualified.to_string()));
         Ok(())
     }
 
@@ -220,29 +244,42 @@ impl<'a> Master<'a> {
         let (source, sty, scause) = self.resolve(from)?;
         let (target, tty, tcause) = self.resolve(to)?;
         if sty != ScalarType::Real || tty != ScalarType::Real {
-            return Err(MasterError::Value(format!("connection {from} -> {to}: only Real variables can be connected")));
+            return Err(MasterError::Value(format!(
+                "connection {from} -> {to}: only Real variables can be connected"
+            )));
         }
         if scause != Causality::Output {
-            return Err(MasterError::Value(format!("connection {from} -> {to}: {from} is not an output")));
+            return Err(MasterError::Value(format!(
+                "connection {from} -> {to}: {from} is not an output"
+            )));
         }
         if tcause != Causality::Input {
-            return Err(MasterError::Value(format!("connection {from} -> {to}: {to} is not an input")));
+            return Err(MasterError::Value(format!(
+                "connection {from} -> {to}: {to} is not an input"
+            )));
         }
-        if self.connections.iter().any(|(_, t, _)| *t == target) || self.signals.iter().any(|(p, _)| *p == target) {
+        if self.connections.iter().any(|(_, t, _)| *t == target)
+            || self.signals.iter().any(|(p, _)| *p == target)
+        {
             return Err(MasterError::Value(format!("{to} is driven twice")));
         }
-        self.connections.push((source, target, format!("{from} -> {to}")));
+        self.connections
+            .push((source, target, format!("{from} -> {to}")));
         Ok(())
     }
 
     /// Drives Real input `to` with a signal source.
     pub fn drive(&mut self, to: &str, signal: Signal) -> Result<(), MasterError> {
         let (target, ty, cause) = self.resolve(to)?;
-        signal.check().map_err(|e| MasterError::Value(format!("signal for {to}: {e}")))?;
+        signal
+            .check()
+            .map_err(|e| MasterError::Value(format!("signal for {to}: {e}")))?;
         if ty != ScalarType::Real || cause != Causality::Input {
             return Err(MasterError::Value(format!("{to} is not a Real input")));
         }
-        if self.connections.iter().any(|(_, t, _)| *t == target) || self.signals.iter().any(|(p, _)| *p == target) {
+        if self.connections.iter().any(|(_, t, _)| *t == target)
+            || self.signals.iter().any(|(p, _)| *p == target)
+        {
             return Err(MasterError::Value(format!("{to} is driven twice")));
         }
         self.signals.push((target, signal));
@@ -253,7 +290,9 @@ impl<'a> Master<'a> {
     pub fn record(&mut self, name: &str) -> Result<(), MasterError> {
         let (port, ty, _) = self.resolve(name)?;
         if ty != ScalarType::Real {
-            return Err(MasterError::Value(format!("{name}: only Real variables can be recorded")));
+            return Err(MasterError::Value(format!(
+                "{name}: only Real variables can be recorded"
+            )));
         }
         self.record.push((name.to_string(), port));
         Ok(())
@@ -266,10 +305,16 @@ impl<'a> Master<'a> {
         let inputs = || {
             vars.iter()
                 .filter(|v| v.causality() == Causality::Input)
-                .map(|v| Port { fmu: port.fmu, vr: v.value_reference })
+                .map(|v| Port {
+                    fmu: port.fmu,
+                    vr: v.value_reference,
+                })
                 .collect::<BTreeSet<_>>()
         };
-        let Some(index) = vars.iter().position(|v| v.value_reference == port.vr && v.real.is_some()) else {
+        let Some(index) = vars
+            .iter()
+            .position(|v| v.value_reference == port.vr && v.real.is_some())
+        else {
             return inputs();
         };
         let listed = fmu
@@ -284,7 +329,10 @@ impl<'a> Master<'a> {
                 .iter()
                 .filter_map(|d| vars.get(*d as usize - 1))
                 .filter(|v| v.causality() == Causality::Input)
-                .map(|v| Port { fmu: port.fmu, vr: v.value_reference })
+                .map(|v| Port {
+                    fmu: port.fmu,
+                    vr: v.value_reference,
+                })
                 .collect(),
             None => inputs(),
         }
@@ -313,7 +361,10 @@ impl<'a> Master<'a> {
             });
             if pending.len() == before {
                 return Err(MasterError::AlgebraicLoop(
-                    pending.iter().map(|c| self.connections[*c].2.clone()).collect(),
+                    pending
+                        .iter()
+                        .map(|c| self.connections[*c].2.clone())
+                        .collect(),
                 ));
             }
         }
@@ -339,7 +390,11 @@ impl<'a> Master<'a> {
         let mut instances = Vec::new();
         for (i, fmu) in self.fmus.iter().enumerate() {
             let inst = self.call(i, t0, fmu.instantiate(&self.names[i]))?;
-            self.call(i, t0, inst.setup_experiment(None, t0, Some(experiment.stop)))?;
+            self.call(
+                i,
+                t0,
+                inst.setup_experiment(None, t0, Some(experiment.stop)),
+            )?;
             instances.push(inst);
         }
         for (port, ty, value, _) in &self.parameters {
@@ -349,7 +404,11 @@ impl<'a> Master<'a> {
                 (ScalarType::Real, Value::Integer(x)) => inst.set_real(&[port.vr], &[*x as f64]),
                 (_, Value::Integer(x)) => match i32::try_from(*x) {
                     Ok(x) => inst.set_integer(&[port.vr], &[x]),
-                    Err(_) => return Err(MasterError::Value(format!("{x} does not fit an fmi2Integer"))),
+                    Err(_) => {
+                        return Err(MasterError::Value(format!(
+                            "{x} does not fit an fmi2Integer"
+                        )))
+                    }
                 },
                 (_, Value::Boolean(b)) => inst.set_boolean(&[port.vr], &[*b]),
                 (_, Value::String(s)) => inst.set_string(&[port.vr], &[s.as_str()]),
@@ -375,19 +434,30 @@ impl<'a> Master<'a> {
                     self.set_signals(&instances, t)?;
                     for &c in &order {
                         let (source, target, _) = self.connections[c];
-                        let v = self.call(source.fmu, t, instances[source.fmu].get_real(&[source.vr]))?;
-                        self.call(target.fmu, t, instances[target.fmu].set_real(&[target.vr], &v))?;
+                        let v =
+                            self.call(source.fmu, t, instances[source.fmu].get_real(&[source.vr]))?;
+                        self.call(
+                            target.fmu,
+                            t,
+                            instances[target.fmu].set_real(&[target.vr], &v),
+                        )?;
                     }
                 }
                 Order::Jacobi => {
                     for &c in &order {
                         let (source, _, _) = self.connections[c];
-                        values[c] = self.call(source.fmu, t, instances[source.fmu].get_real(&[source.vr]))?[0];
+                        values[c] =
+                            self.call(source.fmu, t, instances[source.fmu].get_real(&[source.vr]))?
+                                [0];
                     }
                     self.set_signals(&instances, t)?;
                     for &c in &order {
                         let (_, target, _) = self.connections[c];
-                        self.call(target.fmu, t, instances[target.fmu].set_real(&[target.vr], &[values[c]]))?;
+                        self.call(
+                            target.fmu,
+                            t,
+                            instances[target.fmu].set_real(&[target.vr], &[values[c]]),
+                        )?;
                     }
                 }
             }

@@ -31,8 +31,16 @@ pub const METRIC_NAMES: [&str; 4] = ["iae", "ise", "rmse", "max_abs"];
 
 /// Computes the metrics of `reference − signal` sampled at `time`, restricted to
 /// [from, to]. Returns `None` when fewer than two samples fall in the window.
-pub fn metrics(time: &[f64], signal: &[f64], reference: &[f64], from: f64, to: f64) -> Option<Metrics> {
-    let idx: Vec<usize> = (0..time.len()).filter(|&i| time[i] >= from && time[i] <= to).collect();
+pub fn metrics(
+    time: &[f64],
+    signal: &[f64],
+    reference: &[f64],
+    from: f64,
+    to: f64,
+) -> Option<Metrics> {
+    let idx: Vec<usize> = (0..time.len())
+        .filter(|&i| time[i] >= from && time[i] <= to)
+        .collect();
     if idx.len() < 2 {
         return None;
     }

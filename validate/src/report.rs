@@ -10,11 +10,20 @@ use std::path::Path;
 const MAX_POINTS: usize = 6000;
 
 /// Draws `column` of every case over time into an SVG file.
-pub fn plot(path: &Path, title: &str, column: &str, reference: Option<&str>, results: &[CaseResult]) -> Result<(), String> {
+pub fn plot(
+    path: &Path,
+    title: &str,
+    column: &str,
+    reference: Option<&str>,
+    results: &[CaseResult],
+) -> Result<(), String> {
     let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     if let (Some(reference), Some(first)) = (reference, results.first()) {
         if let Some(r) = first.trace.column(reference) {
-            series.push((format!("{reference} (reference)"), first.trace.time().into_iter().zip(r).collect()));
+            series.push((
+                format!("{reference} (reference)"),
+                first.trace.time().into_iter().zip(r).collect(),
+            ));
         }
     }
     for r in results {
@@ -57,7 +66,10 @@ pub fn plot(path: &Path, title: &str, column: &str, reference: Option<&str>, res
         let stride = pts.len().div_ceil(MAX_POINTS).max(1);
         let color = Palette99::pick(i).to_rgba();
         chart
-            .draw_series(LineSeries::new(pts.into_iter().step_by(stride), color.stroke_width(1)))
+            .draw_series(LineSeries::new(
+                pts.into_iter().step_by(stride),
+                color.stroke_width(1),
+            ))
             .map_err(|x| e(&x))?
             .label(label)
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color));
@@ -73,9 +85,18 @@ pub fn plot(path: &Path, title: &str, column: &str, reference: Option<&str>, res
 }
 
 /// The Markdown section of one scenario (plots are referenced relative to the report).
-pub fn section(scenario: &Scenario, results: &[CaseResult], claims: &[ClaimResult], plots: &[(String, String)]) -> String {
+pub fn section(
+    scenario: &Scenario,
+    results: &[CaseResult],
+    claims: &[ClaimResult],
+    plots: &[(String, String)],
+) -> String {
     let mut s = String::new();
-    let _ = writeln!(s, "## {}\n\nThesis: {}. Step {} s, stop {} s, {:?} exchange.\n", scenario.title, scenario.thesis, scenario.step, scenario.stop, scenario.order);
+    let _ = writeln!(
+        s,
+        "## {}\n\nThesis: {}. Step {} s, stop {} s, {:?} exchange.\n",
+        scenario.title, scenario.thesis, scenario.step, scenario.stop, scenario.order
+    );
     for note in &scenario.notes {
         let _ = writeln!(s, "- {note}");
     }
@@ -108,14 +129,21 @@ pub fn section(scenario: &Scenario, results: &[CaseResult], claims: &[ClaimResul
                     x.ise,
                     x.rmse,
                     x.max_abs,
-                    if thesis.is_empty() { "–".into() } else { thesis.join(", ") }
+                    if thesis.is_empty() {
+                        "–".into()
+                    } else {
+                        thesis.join(", ")
+                    }
                 );
             }
         }
         s.push('\n');
     }
     if !claims.is_empty() {
-        let _ = writeln!(s, "| thesis claim | metric | values | holds |\n|---|---|---|---|");
+        let _ = writeln!(
+            s,
+            "| thesis claim | metric | values | holds |\n|---|---|---|---|"
+        );
         for c in claims {
             let _ = writeln!(
                 s,

@@ -21,7 +21,8 @@ pub struct Summary {
 
 /// Scenario files (`*.toml`) in `dir`, sorted by name.
 pub fn scenario_files(dir: &Path) -> Result<Vec<PathBuf>, ScenarioError> {
-    let entries = std::fs::read_dir(dir).map_err(|e| ScenarioError::Io(dir.display().to_string(), e))?;
+    let entries =
+        std::fs::read_dir(dir).map_err(|e| ScenarioError::Io(dir.display().to_string(), e))?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|x| x == "toml"))
@@ -61,8 +62,14 @@ pub fn run_all(scenario_dir: &Path, fmu_dir: &Path, out: &Path) -> Result<Summar
         for m in &scenario.metrics {
             let file = format!("{}/{}.svg", scenario.name, m.name);
             let title = format!("{}: {}", scenario.title, m.signal);
-            report::plot(&out.join(&file), &title, &m.signal, Some(&m.reference), &results)
-                .map_err(|e| ScenarioError::Invalid(scenario.name.clone(), format!("plot: {e}")))?;
+            report::plot(
+                &out.join(&file),
+                &title,
+                &m.signal,
+                Some(&m.reference),
+                &results,
+            )
+            .map_err(|e| ScenarioError::Invalid(scenario.name.clone(), format!("plot: {e}")))?;
             plots.push((title, file));
         }
         let claims = scenario.judge(&results);
@@ -70,7 +77,9 @@ pub fn run_all(scenario_dir: &Path, fmu_dir: &Path, out: &Path) -> Result<Summar
             if c.holds {
                 summary.claims_hold += 1;
             } else {
-                summary.claims_failed.push(format!("{}: {}", scenario.name, c.claim.text));
+                summary
+                    .claims_failed
+                    .push(format!("{}: {}", scenario.name, c.claim.text));
             }
         }
         text.push_str(&report::section(&scenario, &results, &claims, &plots));

@@ -135,7 +135,7 @@ pub enum ScenarioError {
     Import(String, String, crate::import::ImportError),
     /// The co-simulation failed.
     #[error("scenario {0}, case {1}: {2}")]
-    Run(String, String, MasterError),
+    Run(String, String, Box<MasterError>),
 }
 
 /// Results of one case.
@@ -181,7 +181,8 @@ fn split_metric(s: &str) -> Option<(&str, &str)> {
 impl Scenario {
     /// Parses a scenario from TOML text and checks it.
     pub fn parse(text: &str, label: &str) -> Result<Self, ScenarioError> {
-        let s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Parse(label.into(), e.to_string()))?;
+        let s: Scenario =
+            toml::from_str(text).map_err(|e| ScenarioError::Parse(label.into(), e.to_string()))?;
         s.check()?;
         Ok(s)
     }
@@ -189,7 +190,8 @@ impl Scenario {
     /// Loads and checks a scenario file.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
         let label = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| ScenarioError::Io(label.clone(), e))?;
+        let text =
+            std::fs::read_to_string(path).map_err(|e| ScenarioError::Io(label.clone(), e))?;
         Self::parse(&text, &label)
     }
 
@@ -219,13 +221,18 @@ impl Scenario {
         for m in &self.metrics {
             for v in [&m.signal, &m.reference] {
                 if !self.record.contains(v) {
-                    return Err(self.invalid(format!("metric {}: \"{v}\" is not in record", m.name)));
+                    return Err(
+                        self.invalid(format!("metric {}: \"{v}\" is not in record", m.name))
+                    );
                 }
             }
         }
         for claim in &self.claims {
             let Some((metric, kind)) = split_metric(&claim.metric) else {
-                return Err(self.invalid(format!("claim \"{}\": metric must be <metric>.<kind>", claim.text)));
+                return Err(self.invalid(format!(
+                    "claim \"{}\": metric must be <metric>.<kind>",
+                    claim.text
+                )));
             };
             if !self.metrics.iter().any(|m| m.name == metric) || !METRIC_NAMES.contains(&kind) {
                 return Err(self.invalid(format!(
@@ -237,7 +244,9 @@ impl Scenario {
             }
             for case in [&claim.smaller, &claim.larger] {
                 if !names.contains(case.as_str()) {
-                    return Err(self.invalid(format!("claim \"{}\": no case \"{case}\"", claim.text)));
+                    return Err(
+                        self.invalid(format!("claim \"{}\": no case \"{case}\"", claim.text))
+                    );
                 }
             }
         }
@@ -257,7 +266,11 @@ impl Scenario {
     }
 
     /// Builds the master of `case` (None: the base setup) over imported FMUs.
-    pub fn master<'a>(&self, case: Option<&Case>, fmus: &'a BTreeMap<String, Fmu>) -> Result<Master<'a>, MasterError> {
+    pub fn master<'a>(
+        &self,
+        case: Option<&Case>,
+        fmus: &'a BTreeMap<String, Fmu>,
+    ) -> Result<Master<'a>, MasterError> {
         let mut master = Master::new(fmus.iter().map(|(n, f)| (n.clone(), f)).collect());
         let mut parameters = self.parameters.clone();
         let mut signals = self.signals.clone();
@@ -313,10 +326,17 @@ impl Scenario {
     }
 
     /// Runs one case with an optional step override.
-    pub fn run_case(&self, case: &Case, fmus: &BTreeMap<String, Fmu>, step: Option<f64>) -> Result<CaseResult, ScenarioError> {
-        let err = |e| ScenarioError::Run(self.name.clone(), case.name.clone(), e);
+    pub fn run_case(
+        &self,
+        case: &Case,
+        fmus: &BTreeMap<String, Fmu>,
+        step: Option<f64>,
+    ) -> Result<CaseResult, ScenarioError> {
+        let err = |e| ScenarioError::Run(self.name.clone(), case.name.clone(), Box::new(e));
         let master = self.master(Some(case), fmus).map_err(err)?;
-        let trace = master.run(&self.experiment(Some(case), step)).map_err(err)?;
+        let trace = master
+            .run(&self.experiment(Some(case), step))
+            .map_err(err)?;
         Ok(CaseResult {
             name: case.name.clone(),
             label: case.label.clone(),
@@ -328,7 +348,10 @@ impl Scenario {
 
     /// Runs every case.
     pub fn run(&self, fmus: &BTreeMap<String, Fmu>) -> Result<Vec<CaseResult>, ScenarioError> {
-        self.cases.iter().map(|c| self.run_case(c, fmus, None)).collect()
+        self.cases
+            .iter()
+            .map(|c| self.run_case(c, fmus, None))
+            .collect()
     }
 
     /// Checks every claim on the results.

@@ -110,12 +110,21 @@ impl Signal {
         };
         match self {
             Signal::Constant { value } => finite("value", *value),
-            Signal::Step { time, after, before } => {
+            Signal::Step {
+                time,
+                after,
+                before,
+            } => {
                 finite("time", *time)?;
                 finite("after", *after)?;
                 finite("before", *before)
             }
-            Signal::Pulse { start, width, amplitude, period } => {
+            Signal::Pulse {
+                start,
+                width,
+                amplitude,
+                period,
+            } => {
                 finite("start", *start)?;
                 finite("amplitude", *amplitude)?;
                 if !(width.is_finite() && *width > 0.0) {
@@ -128,7 +137,13 @@ impl Signal {
                 }
                 Ok(())
             }
-            Signal::Square { amplitude, period, offset, start, duty } => {
+            Signal::Square {
+                amplitude,
+                period,
+                offset,
+                start,
+                duty,
+            } => {
                 finite("amplitude", *amplitude)?;
                 finite("offset", *offset)?;
                 finite("start", *start)?;
@@ -140,14 +155,25 @@ impl Signal {
                 }
                 Ok(())
             }
-            Signal::Sine { amplitude, omega, phase, offset, start } => {
+            Signal::Sine {
+                amplitude,
+                omega,
+                phase,
+                offset,
+                start,
+            } => {
                 finite("amplitude", *amplitude)?;
                 finite("omega", *omega)?;
                 finite("phase", *phase)?;
                 finite("offset", *offset)?;
                 finite("start", *start)
             }
-            Signal::Ramp { slope, start, offset, stop } => {
+            Signal::Ramp {
+                slope,
+                start,
+                offset,
+                stop,
+            } => {
                 finite("slope", *slope)?;
                 finite("start", *start)?;
                 finite("offset", *offset)?;
@@ -162,15 +188,17 @@ impl Signal {
                 if points.is_empty() {
                     return Err("piecewise-linear signal has no points".into());
                 }
-                for w in points.windows(2) {
-                    if !(w[1][0] >= w[0][0]) {
-                        return Err(format!("piecewise-linear times must increase ({} then {})", w[0][0], w[1][0]));
-                    }
-                }
                 points.iter().try_for_each(|p| {
                     finite("time", p[0])?;
                     finite("value", p[1])
-                })
+                })?;
+                match points.windows(2).find(|w| w[1][0] < w[0][0]) {
+                    Some(w) => Err(format!(
+                        "piecewise-linear times must not decrease ({} then {})",
+                        w[0][0], w[1][0]
+                    )),
+                    None => Ok(()),
+                }
             }
             Signal::Sum { terms } => terms.iter().try_for_each(Signal::check),
         }
@@ -180,14 +208,23 @@ impl Signal {
     pub fn value(&self, t: f64) -> f64 {
         match self {
             Signal::Constant { value } => *value,
-            Signal::Step { time, after, before } => {
+            Signal::Step {
+                time,
+                after,
+                before,
+            } => {
                 if t >= *time {
                     *after
                 } else {
                     *before
                 }
             }
-            Signal::Pulse { start, width, amplitude, period } => {
+            Signal::Pulse {
+                start,
+                width,
+                amplitude,
+                period,
+            } => {
                 if t < *start {
                     return 0.0;
                 }
@@ -201,7 +238,13 @@ impl Signal {
                     0.0
                 }
             }
-            Signal::Square { amplitude, period, offset, start, duty } => {
+            Signal::Square {
+                amplitude,
+                period,
+                offset,
+                start,
+                duty,
+            } => {
                 if t < *start {
                     return *offset;
                 }
@@ -212,14 +255,25 @@ impl Signal {
                     offset - amplitude
                 }
             }
-            Signal::Sine { amplitude, omega, phase, offset, start } => {
+            Signal::Sine {
+                amplitude,
+                omega,
+                phase,
+                offset,
+                start,
+            } => {
                 if t < *start {
                     *offset
                 } else {
                     offset + amplitude * (omega * (t - start) + phase).sin()
                 }
             }
-            Signal::Ramp { slope, start, offset, stop } => {
+            Signal::Ramp {
+                slope,
+                start,
+                offset,
+                stop,
+            } => {
                 let end = stop.unwrap_or(f64::INFINITY);
                 offset + slope * (t.min(end) - start).max(0.0)
             }

@@ -121,18 +121,23 @@ impl Model for FopdtImcMdob {
     }
 
     fn calculate_outputs(&self, t: f64, values: &mut Values) {
-        let out = self.controller.outputs(t, values.real(vr::R), values.real(vr::Y));
+        let out = self
+            .controller
+            .outputs(t, values.real(vr::R), values.real(vr::Y));
         values.set_real(vr::U, out.u);
         values.set_real(vr::D_HAT, out.d_hat);
         values.set_real(vr::U_C, out.u_c);
     }
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<(), String> {
-        self.controller.step(t, h, values.real(vr::R), values.real(vr::Y));
+        self.controller
+            .step(t, h, values.real(vr::R), values.real(vr::Y));
         Ok(())
     }
 
     fn tune(&mut self, values: &Values) -> Result<(), String> {
-        self.controller.retune(design(values)).map_err(|e| e.to_string())
+        self.controller
+            .retune(design(values))
+            .map_err(|e| e.to_string())
     }
 }

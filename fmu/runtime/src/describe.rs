@@ -44,12 +44,15 @@ fn unit_definitions(vars: &[Variable]) -> Option<md::UnitDefinitions> {
     let units = used
         .into_iter()
         .map(|name| {
-            let base = UNITS.iter().find(|u| u.0 == name).map(|(_, kg, m, s)| md::BaseUnit {
-                kg: *kg,
-                m: *m,
-                s: *s,
-                ..Default::default()
-            });
+            let base = UNITS
+                .iter()
+                .find(|u| u.0 == name)
+                .map(|(_, kg, m, s)| md::BaseUnit {
+                    kg: *kg,
+                    m: *m,
+                    s: *s,
+                    ..Default::default()
+                });
             md::Unit {
                 name: name.to_string(),
                 base_unit: base,
@@ -200,7 +203,10 @@ fn content<M: Model>() -> md::ModelDescription {
 /// The GUID of model `M`: a UUID v5 of its description's content, in braces.
 pub fn guid<M: Model>() -> String {
     let text = md::write(&content::<M>());
-    format!("{{{}}}", uuid::Uuid::new_v5(&GUID_NAMESPACE, text.as_bytes()))
+    format!(
+        "{{{}}}",
+        uuid::Uuid::new_v5(&GUID_NAMESPACE, text.as_bytes())
+    )
 }
 
 /// The complete model description of `M`; `generated_at` fills `generationDateAndTime`.

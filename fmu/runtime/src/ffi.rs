@@ -135,7 +135,10 @@ unsafe fn guard<M: Model>(
     match result {
         Ok(status) => status as c_int,
         Err(payload) => {
-            let message = format!("{func}: internal error ({}); the instance is now Fatal", panic_message(payload));
+            let message = format!(
+                "{func}: internal error ({}); the instance is now Fatal",
+                panic_message(payload)
+            );
             let _ = catch_unwind(AssertUnwindSafe(|| instance.set_fatal(&message)));
             Status::Fatal as c_int
         }
@@ -167,7 +170,10 @@ unsafe fn slice_mut<'a, T>(p: *mut T, n: usize) -> Option<&'a mut [T]> {
 }
 
 fn null_arg<M: Model>(instance: &Instance<M>, func: &str, what: &str) -> Status {
-    instance.log(Status::Error, &format!("{func}: {what} is NULL; expected a valid pointer"));
+    instance.log(
+        Status::Error,
+        &format!("{func}: {what} is NULL; expected a valid pointer"),
+    );
     Status::Error
 }
 
@@ -228,7 +234,10 @@ pub unsafe fn instantiate<M: Model>(
             ));
         }
         let Some(guid) = (unsafe { text(guid) }) else {
-            return fail("fmi2Instantiate: fmuGUID is NULL; expected the GUID of modelDescription.xml".into());
+            return fail(
+                "fmi2Instantiate: fmuGUID is NULL; expected the GUID of modelDescription.xml"
+                    .into(),
+            );
         };
         let resources = unsafe { text(resource_location) }.unwrap_or_default();
         let own_logger = CLogger {
@@ -311,7 +320,11 @@ pub unsafe fn setup_experiment<M: Model>(
 /// # Safety
 /// FMI 2.0 pointer rules.
 pub unsafe fn enter_initialization_mode<M: Model>(c: Component) -> c_int {
-    unsafe { guard::<M>(c, "fmi2EnterInitializationMode", |i| i.enter_initialization_mode()) }
+    unsafe {
+        guard::<M>(c, "fmi2EnterInitializationMode", |i| {
+            i.enter_initialization_mode()
+        })
+    }
 }
 
 /// fmi2ExitInitializationMode.
@@ -319,7 +332,11 @@ pub unsafe fn enter_initialization_mode<M: Model>(c: Component) -> c_int {
 /// # Safety
 /// FMI 2.0 pointer rules.
 pub unsafe fn exit_initialization_mode<M: Model>(c: Component) -> c_int {
-    unsafe { guard::<M>(c, "fmi2ExitInitializationMode", |i| i.exit_initialization_mode()) }
+    unsafe {
+        guard::<M>(c, "fmi2ExitInitializationMode", |i| {
+            i.exit_initialization_mode()
+        })
+    }
 }
 
 /// fmi2Terminate.
@@ -524,7 +541,11 @@ pub unsafe fn free_fmu_state<M: Model>(c: Component, state: *mut FmuState) -> c_
 ///
 /// # Safety
 /// FMI 2.0 pointer rules.
-pub unsafe fn serialized_fmu_state_size<M: Model>(c: Component, state: FmuState, size: *mut usize) -> c_int {
+pub unsafe fn serialized_fmu_state_size<M: Model>(
+    c: Component,
+    state: FmuState,
+    size: *mut usize,
+) -> c_int {
     const F: &str = "fmi2SerializedFMUstateSize";
     unsafe {
         guard::<M>(c, F, |inst| {
@@ -562,7 +583,10 @@ pub unsafe fn serialize_fmu_state<M: Model>(
             if size < bytes.len() {
                 inst.log(
                     Status::Error,
-                    &format!("{F}: size = {size}; the state needs {} bytes (fmi2SerializedFMUstateSize)", bytes.len()),
+                    &format!(
+                        "{F}: size = {size}; the state needs {} bytes (fmi2SerializedFMUstateSize)",
+                        bytes.len()
+                    ),
                 );
                 return Status::Error;
             }
@@ -651,7 +675,10 @@ pub unsafe fn status<M: Model>(
             match inst.status_query(func, kind) {
                 Ok(answer) if write(answer) => Status::Ok,
                 Ok(_) => {
-                    inst.log(Status::Discard, &format!("{func}: status kind {kind} has another type"));
+                    inst.log(
+                        Status::Discard,
+                        &format!("{func}: status kind {kind} has another type"),
+                    );
                     Status::Discard
                 }
                 Err(s) => s,
@@ -674,77 +701,281 @@ macro_rules! export_fmu {
             type M = $model;
 
             #[no_mangle]
-            pub extern "C" fn fmi2GetTypesPlatform() -> *const c_char { get_types_platform() }
-            #[no_mangle]
-            pub extern "C" fn fmi2GetVersion() -> *const c_char { get_version() }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetDebugLogging(c: Component, on: c_int, n: usize, cat: *const *const c_char) -> c_int { unsafe { set_debug_logging::<M>(c, on, n, cat) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2Instantiate(name: *const c_char, ty: c_int, guid: *const c_char, res: *const c_char, f: *const CallbackFunctions, vis: c_int, log: c_int) -> Component { unsafe { instantiate::<M>(name, ty, guid, res, f, vis, log) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2FreeInstance(c: Component) { unsafe { free_instance::<M>(c) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetupExperiment(c: Component, td: c_int, tol: f64, t0: f64, sd: c_int, t1: f64) -> c_int { unsafe { setup_experiment::<M>(c, td, tol, t0, sd, t1) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2EnterInitializationMode(c: Component) -> c_int { unsafe { enter_initialization_mode::<M>(c) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2ExitInitializationMode(c: Component) -> c_int { unsafe { exit_initialization_mode::<M>(c) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2Terminate(c: Component) -> c_int { unsafe { terminate::<M>(c) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2Reset(c: Component) -> c_int { unsafe { reset::<M>(c) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetReal(c: Component, vr: *const u32, n: usize, v: *mut f64) -> c_int { unsafe { get_real::<M>(c, vr, n, v) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetInteger(c: Component, vr: *const u32, n: usize, v: *mut c_int) -> c_int { unsafe { get_integer::<M>(c, vr, n, v) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetBoolean(c: Component, vr: *const u32, n: usize, v: *mut c_int) -> c_int { unsafe { get_boolean::<M>(c, vr, n, v) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetString(c: Component, vr: *const u32, n: usize, v: *mut *const c_char) -> c_int { unsafe { get_string::<M>(c, vr, n, v) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetReal(c: Component, vr: *const u32, n: usize, v: *const f64) -> c_int { unsafe { set_real::<M>(c, vr, n, v) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetInteger(c: Component, vr: *const u32, n: usize, v: *const c_int) -> c_int { unsafe { set_integer::<M>(c, vr, n, v) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetBoolean(c: Component, vr: *const u32, n: usize, v: *const c_int) -> c_int { unsafe { set_boolean::<M>(c, vr, n, v) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetString(c: Component, vr: *const u32, n: usize, v: *const *const c_char) -> c_int { unsafe { set_string::<M>(c, vr, n, v) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetFMUstate(c: Component, s: *mut FmuState) -> c_int { unsafe { get_fmu_state::<M>(c, s) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetFMUstate(c: Component, s: FmuState) -> c_int { unsafe { set_fmu_state::<M>(c, s) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2FreeFMUstate(c: Component, s: *mut FmuState) -> c_int { unsafe { free_fmu_state::<M>(c, s) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2SerializedFMUstateSize(c: Component, s: FmuState, size: *mut usize) -> c_int { unsafe { serialized_fmu_state_size::<M>(c, s, size) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2SerializeFMUstate(c: Component, s: FmuState, out: *mut c_char, size: usize) -> c_int { unsafe { serialize_fmu_state::<M>(c, s, out, size) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2DeSerializeFMUstate(c: Component, data: *const c_char, size: usize, s: *mut FmuState) -> c_int { unsafe { deserialize_fmu_state::<M>(c, data, size, s) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetDirectionalDerivative(c: Component, _u: *const u32, _nu: usize, _k: *const u32, _nk: usize, _dk: *const f64, _du: *mut f64) -> c_int { unsafe { unsupported::<M>(c, "fmi2GetDirectionalDerivative", "providesDirectionalDerivative") } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2SetRealInputDerivatives(c: Component, _vr: *const u32, _n: usize, _o: *const c_int, _v: *const f64) -> c_int { unsafe { unsupported::<M>(c, "fmi2SetRealInputDerivatives", "canInterpolateInputs") } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetRealOutputDerivatives(c: Component, _vr: *const u32, _n: usize, _o: *const c_int, _v: *mut f64) -> c_int { unsafe { unsupported::<M>(c, "fmi2GetRealOutputDerivatives", "maxOutputDerivativeOrder>0") } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2DoStep(c: Component, t: f64, h: f64, np: c_int) -> c_int { unsafe { do_step::<M>(c, t, h, np) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2CancelStep(c: Component) -> c_int { unsafe { cancel_step::<M>(c) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetStatus(c: Component, k: c_int, v: *mut c_int) -> c_int { unsafe { status::<M>(c, "fmi2GetStatus", k, v.is_null(), |_| false) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetRealStatus(c: Component, k: c_int, v: *mut f64) -> c_int {
-                unsafe { status::<M>(c, "fmi2GetRealStatus", k, v.is_null(), |a| match a { $crate::instance::StatusAnswer::Real(x) => { *v = x; true } _ => false }) }
+            pub extern "C" fn fmi2GetTypesPlatform() -> *const c_char {
+                get_types_platform()
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetIntegerStatus(c: Component, k: c_int, v: *mut c_int) -> c_int { unsafe { status::<M>(c, "fmi2GetIntegerStatus", k, v.is_null(), |_| false) } }
-            #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetBooleanStatus(c: Component, k: c_int, v: *mut c_int) -> c_int {
-                unsafe { status::<M>(c, "fmi2GetBooleanStatus", k, v.is_null(), |a| match a { $crate::instance::StatusAnswer::Boolean(b) => { *v = b as c_int; true } _ => false }) }
+            pub extern "C" fn fmi2GetVersion() -> *const c_char {
+                get_version()
             }
             #[no_mangle]
-            pub unsafe extern "C" fn fmi2GetStringStatus(c: Component, k: c_int, v: *mut *const c_char) -> c_int { unsafe { status::<M>(c, "fmi2GetStringStatus", k, v.is_null(), |_| false) } }
+            pub unsafe extern "C" fn fmi2SetDebugLogging(
+                c: Component,
+                on: c_int,
+                n: usize,
+                cat: *const *const c_char,
+            ) -> c_int {
+                unsafe { set_debug_logging::<M>(c, on, n, cat) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2Instantiate(
+                name: *const c_char,
+                ty: c_int,
+                guid: *const c_char,
+                res: *const c_char,
+                f: *const CallbackFunctions,
+                vis: c_int,
+                log: c_int,
+            ) -> Component {
+                unsafe { instantiate::<M>(name, ty, guid, res, f, vis, log) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2FreeInstance(c: Component) {
+                unsafe { free_instance::<M>(c) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetupExperiment(
+                c: Component,
+                td: c_int,
+                tol: f64,
+                t0: f64,
+                sd: c_int,
+                t1: f64,
+            ) -> c_int {
+                unsafe { setup_experiment::<M>(c, td, tol, t0, sd, t1) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2EnterInitializationMode(c: Component) -> c_int {
+                unsafe { enter_initialization_mode::<M>(c) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2ExitInitializationMode(c: Component) -> c_int {
+                unsafe { exit_initialization_mode::<M>(c) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2Terminate(c: Component) -> c_int {
+                unsafe { terminate::<M>(c) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2Reset(c: Component) -> c_int {
+                unsafe { reset::<M>(c) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetReal(
+                c: Component,
+                vr: *const u32,
+                n: usize,
+                v: *mut f64,
+            ) -> c_int {
+                unsafe { get_real::<M>(c, vr, n, v) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetInteger(
+                c: Component,
+                vr: *const u32,
+                n: usize,
+                v: *mut c_int,
+            ) -> c_int {
+                unsafe { get_integer::<M>(c, vr, n, v) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetBoolean(
+                c: Component,
+                vr: *const u32,
+                n: usize,
+                v: *mut c_int,
+            ) -> c_int {
+                unsafe { get_boolean::<M>(c, vr, n, v) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetString(
+                c: Component,
+                vr: *const u32,
+                n: usize,
+                v: *mut *const c_char,
+            ) -> c_int {
+                unsafe { get_string::<M>(c, vr, n, v) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetReal(
+                c: Component,
+                vr: *const u32,
+                n: usize,
+                v: *const f64,
+            ) -> c_int {
+                unsafe { set_real::<M>(c, vr, n, v) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetInteger(
+                c: Component,
+                vr: *const u32,
+                n: usize,
+                v: *const c_int,
+            ) -> c_int {
+                unsafe { set_integer::<M>(c, vr, n, v) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetBoolean(
+                c: Component,
+                vr: *const u32,
+                n: usize,
+                v: *const c_int,
+            ) -> c_int {
+                unsafe { set_boolean::<M>(c, vr, n, v) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetString(
+                c: Component,
+                vr: *const u32,
+                n: usize,
+                v: *const *const c_char,
+            ) -> c_int {
+                unsafe { set_string::<M>(c, vr, n, v) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetFMUstate(c: Component, s: *mut FmuState) -> c_int {
+                unsafe { get_fmu_state::<M>(c, s) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetFMUstate(c: Component, s: FmuState) -> c_int {
+                unsafe { set_fmu_state::<M>(c, s) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2FreeFMUstate(c: Component, s: *mut FmuState) -> c_int {
+                unsafe { free_fmu_state::<M>(c, s) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SerializedFMUstateSize(
+                c: Component,
+                s: FmuState,
+                size: *mut usize,
+            ) -> c_int {
+                unsafe { serialized_fmu_state_size::<M>(c, s, size) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SerializeFMUstate(
+                c: Component,
+                s: FmuState,
+                out: *mut c_char,
+                size: usize,
+            ) -> c_int {
+                unsafe { serialize_fmu_state::<M>(c, s, out, size) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2DeSerializeFMUstate(
+                c: Component,
+                data: *const c_char,
+                size: usize,
+                s: *mut FmuState,
+            ) -> c_int {
+                unsafe { deserialize_fmu_state::<M>(c, data, size, s) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetDirectionalDerivative(
+                c: Component,
+                _u: *const u32,
+                _nu: usize,
+                _k: *const u32,
+                _nk: usize,
+                _dk: *const f64,
+                _du: *mut f64,
+            ) -> c_int {
+                unsafe {
+                    unsupported::<M>(
+                        c,
+                        "fmi2GetDirectionalDerivative",
+                        "providesDirectionalDerivative",
+                    )
+                }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2SetRealInputDerivatives(
+                c: Component,
+                _vr: *const u32,
+                _n: usize,
+                _o: *const c_int,
+                _v: *const f64,
+            ) -> c_int {
+                unsafe {
+                    unsupported::<M>(c, "fmi2SetRealInputDerivatives", "canInterpolateInputs")
+                }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetRealOutputDerivatives(
+                c: Component,
+                _vr: *const u32,
+                _n: usize,
+                _o: *const c_int,
+                _v: *mut f64,
+            ) -> c_int {
+                unsafe {
+                    unsupported::<M>(
+                        c,
+                        "fmi2GetRealOutputDerivatives",
+                        "maxOutputDerivativeOrder>0",
+                    )
+                }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2DoStep(c: Component, t: f64, h: f64, np: c_int) -> c_int {
+                unsafe { do_step::<M>(c, t, h, np) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2CancelStep(c: Component) -> c_int {
+                unsafe { cancel_step::<M>(c) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetStatus(c: Component, k: c_int, v: *mut c_int) -> c_int {
+                unsafe { status::<M>(c, "fmi2GetStatus", k, v.is_null(), |_| false) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetRealStatus(
+                c: Component,
+                k: c_int,
+                v: *mut f64,
+            ) -> c_int {
+                unsafe {
+                    status::<M>(c, "fmi2GetRealStatus", k, v.is_null(), |a| match a {
+                        $crate::instance::StatusAnswer::Real(x) => {
+                            *v = x;
+                            true
+                        }
+                        _ => false,
+                    })
+                }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetIntegerStatus(
+                c: Component,
+                k: c_int,
+                v: *mut c_int,
+            ) -> c_int {
+                unsafe { status::<M>(c, "fmi2GetIntegerStatus", k, v.is_null(), |_| false) }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetBooleanStatus(
+                c: Component,
+                k: c_int,
+                v: *mut c_int,
+            ) -> c_int {
+                unsafe {
+                    status::<M>(c, "fmi2GetBooleanStatus", k, v.is_null(), |a| match a {
+                        $crate::instance::StatusAnswer::Boolean(b) => {
+                            *v = b as c_int;
+                            true
+                        }
+                        _ => false,
+                    })
+                }
+            }
+            #[no_mangle]
+            pub unsafe extern "C" fn fmi2GetStringStatus(
+                c: Component,
+                k: c_int,
+                v: *mut *const c_char,
+            ) -> c_int {
+                unsafe { status::<M>(c, "fmi2GetStringStatus", k, v.is_null(), |_| false) }
+            }
 
             #[allow(dead_code)]
             fn _unused(_: *mut c_void) {}
@@ -775,7 +1006,10 @@ mod tests {
             }
         }
         fn variables() -> Vec<Variable> {
-            vec![Variable::real_input("x", 0, 0.0, "input"), Variable::real_output("y", 1, "output")]
+            vec![
+                Variable::real_input("x", 0, 0.0, "input"),
+                Variable::real_output("y", 1, "output"),
+            ]
         }
         fn new(_: &Values) -> Result<Self, String> {
             Ok(Fragile)
@@ -792,8 +1026,16 @@ mod tests {
 
     static LOG: Mutex<Vec<(i32, String)>> = Mutex::new(Vec::new());
 
-    unsafe extern "C" fn record(_: ComponentEnvironment, _: *const c_char, status: c_int, _: *const c_char, message: *const c_char) {
-        let text = unsafe { CStr::from_ptr(message) }.to_string_lossy().into_owned();
+    unsafe extern "C" fn record(
+        _: ComponentEnvironment,
+        _: *const c_char,
+        status: c_int,
+        _: *const c_char,
+        message: *const c_char,
+    ) {
+        let text = unsafe { CStr::from_ptr(message) }
+            .to_string_lossy()
+            .into_owned();
         LOG.lock().unwrap().push((status, text));
     }
 
@@ -801,7 +1043,13 @@ mod tests {
     fn a_panic_becomes_fatal_and_only_free_instance_remains() {
         let logger = unsafe {
             std::mem::transmute::<
-                unsafe extern "C" fn(ComponentEnvironment, *const c_char, c_int, *const c_char, *const c_char),
+                unsafe extern "C" fn(
+                    ComponentEnvironment,
+                    *const c_char,
+                    c_int,
+                    *const c_char,
+                    *const c_char,
+                ),
                 CallbackLogger,
             >(record)
         };
@@ -813,7 +1061,17 @@ mod tests {
             component_environment: std::ptr::null_mut(),
         };
         let guid = CString::new(crate::describe::guid::<Fragile>()).unwrap();
-        let c = unsafe { instantiate::<Fragile>(c"f".as_ptr(), 1, guid.as_ptr(), c"".as_ptr(), &callbacks, 0, 0) };
+        let c = unsafe {
+            instantiate::<Fragile>(
+                c"f".as_ptr(),
+                1,
+                guid.as_ptr(),
+                c"".as_ptr(),
+                &callbacks,
+                0,
+                0,
+            )
+        };
         assert!(!c.is_null());
         unsafe {
             assert_eq!(setup_experiment::<Fragile>(c, 0, 0.0, 0.0, 0, 0.0), 0);
@@ -824,12 +1082,23 @@ mod tests {
             assert_eq!(set_real::<Fragile>(c, vr.as_ptr(), 1, [-1.0].as_ptr()), 0);
             assert_eq!(do_step::<Fragile>(c, 0.1, 0.1, 0), Status::Fatal as c_int);
             let mut out = [0.0];
-            assert_eq!(get_real::<Fragile>(c, vr.as_ptr(), 1, out.as_mut_ptr()), Status::Fatal as c_int);
+            assert_eq!(
+                get_real::<Fragile>(c, vr.as_ptr(), 1, out.as_mut_ptr()),
+                Status::Fatal as c_int
+            );
             assert_eq!(reset::<Fragile>(c), Status::Fatal as c_int);
             free_instance::<Fragile>(c);
         }
         let log = LOG.lock().unwrap();
-        assert!(log.iter().any(|(s, m)| *s == 4 && m.contains("fmi2DoStep") && m.contains("negative input")), "{log:?}");
-        assert!(log.iter().any(|(s, m)| *s == 4 && m.contains("fmi2GetReal") && m.contains("unusable")), "{log:?}");
+        assert!(
+            log.iter()
+                .any(|(s, m)| *s == 4 && m.contains("fmi2DoStep") && m.contains("negative input")),
+            "{log:?}"
+        );
+        assert!(
+            log.iter()
+                .any(|(s, m)| *s == 4 && m.contains("fmi2GetReal") && m.contains("unusable")),
+            "{log:?}"
+        );
     }
 }

@@ -34,7 +34,13 @@ pub enum State {
 }
 
 use State::*;
-const LIVE: &[State] = &[Instantiated, InitializationMode, StepComplete, Terminated, Error];
+const LIVE: &[State] = &[
+    Instantiated,
+    InitializationMode,
+    StepComplete,
+    Terminated,
+    Error,
+];
 const READABLE: &[State] = &[InitializationMode, StepComplete, Terminated, Error];
 const WRITABLE: &[State] = &[Instantiated, InitializationMode, StepComplete];
 
@@ -290,7 +296,9 @@ impl<M: Model> Instance<M> {
             }
             Err(e) => self.fail(
                 Status::Error,
-                format!("fmi2ExitInitializationMode: {e}; the instance stays in initialization mode"),
+                format!(
+                    "fmi2ExitInitializationMode: {e}; the instance stays in initialization mode"
+                ),
             ),
         }
     }
@@ -454,7 +462,10 @@ impl<M: Model> Instance<M> {
             if let Some(why) = check_value(v, k) {
                 return Err(self.fail(
                     Status::Error,
-                    format!("{func}: \"{}\" (vr {}): {why}; nothing was set", v.name, v.vr),
+                    format!(
+                        "{func}: \"{}\" (vr {}): {why}; nothing was set",
+                        v.name, v.vr
+                    ),
                 ));
             }
         }
@@ -465,9 +476,9 @@ impl<M: Model> Instance<M> {
     /// only then is the previous value store kept for a rollback.
     fn tunes(&self, indices: &[usize]) -> bool {
         self.sim.state == StepComplete
-            && indices
-                .iter()
-                .any(|i| self.layout.variables[*i].causality == quell_modeldescription::Causality::Parameter)
+            && indices.iter().any(|i| {
+                self.layout.variables[*i].causality == quell_modeldescription::Causality::Parameter
+            })
     }
 
     fn after_set(&mut self, func: &str, previous: Option<Values>) -> Status {
@@ -606,7 +617,10 @@ impl<M: Model> Instance<M> {
         };
         if let Err(e) = model.do_step(t, h, &self.sim.values) {
             self.sim.state = Error;
-            return self.fail(Status::Error, format!("{FUNC}: step from t = {t} failed: {e}"));
+            return self.fail(
+                Status::Error,
+                format!("{FUNC}: step from t = {t} failed: {e}"),
+            );
         }
         self.sim.time = t + h;
         self.sim.outputs_valid = false;
@@ -686,7 +700,9 @@ impl<M: Model> Instance<M> {
         self.saved.get(&handle).map(|b| &**b).ok_or_else(|| {
             self.fail(
                 Status::Error,
-                format!("{func}: FMUstate {handle:#x} was not created by this instance or was freed"),
+                format!(
+                    "{func}: FMUstate {handle:#x} was not created by this instance or was freed"
+                ),
             )
         })
     }
@@ -734,12 +750,18 @@ impl<M: Model> Instance<M> {
         let Some(body) = bytes.strip_prefix(STATE_MAGIC) else {
             return Err(self.fail(
                 Status::Error,
-                format!("{FUNC}: {} bytes are not a serialized state of a Quell FMU", bytes.len()),
+                format!(
+                    "{FUNC}: {} bytes are not a serialized state of a Quell FMU",
+                    bytes.len()
+                ),
             ));
         };
         let mut reader = body;
         let corrupt = |e: bincode::Error| {
-            self.fail(Status::Error, format!("{FUNC}: corrupt serialized state: {e}"))
+            self.fail(
+                Status::Error,
+                format!("{FUNC}: corrupt serialized state: {e}"),
+            )
         };
         // The limit bounds every length prefix by the bytes actually given, so corrupt data
         // cannot make the FMU allocate without bound.
@@ -750,11 +772,15 @@ impl<M: Model> Instance<M> {
                 .allow_trailing_bytes()
                 .with_limit(bytes.len() as u64)
         };
-        let guid: String = bincode::Options::deserialize_from(options(), &mut reader).map_err(corrupt)?;
+        let guid: String =
+            bincode::Options::deserialize_from(options(), &mut reader).map_err(corrupt)?;
         if guid != self.guid {
             return Err(self.fail(
                 Status::Error,
-                format!("{FUNC}: the state belongs to FMU {guid}, not to this one ({})", self.guid),
+                format!(
+                    "{FUNC}: the state belongs to FMU {guid}, not to this one ({})",
+                    self.guid
+                ),
             ));
         }
         let snapshot: Snapshot<M> =

@@ -112,7 +112,12 @@ impl Variable {
     }
 
     /// A fixed Real parameter.
-    pub fn real_parameter(name: &'static str, vr: u32, start: f64, description: &'static str) -> Self {
+    pub fn real_parameter(
+        name: &'static str,
+        vr: u32,
+        start: f64,
+        description: &'static str,
+    ) -> Self {
         let mut v = Self::new(name, vr, description, real(Some(start)));
         v.causality = Causality::Parameter;
         v.variability = Variability::Fixed;
@@ -120,7 +125,12 @@ impl Variable {
     }
 
     /// A fixed Integer parameter.
-    pub fn integer_parameter(name: &'static str, vr: u32, start: i32, description: &'static str) -> Self {
+    pub fn integer_parameter(
+        name: &'static str,
+        vr: u32,
+        start: i32,
+        description: &'static str,
+    ) -> Self {
         let mut v = Self::new(
             name,
             vr,
@@ -137,7 +147,12 @@ impl Variable {
     }
 
     /// A fixed Boolean parameter.
-    pub fn boolean_parameter(name: &'static str, vr: u32, start: bool, description: &'static str) -> Self {
+    pub fn boolean_parameter(
+        name: &'static str,
+        vr: u32,
+        start: bool,
+        description: &'static str,
+    ) -> Self {
         let mut v = Self::new(name, vr, description, Kind::Boolean { start: Some(start) });
         v.causality = Causality::Parameter;
         v.variability = Variability::Fixed;

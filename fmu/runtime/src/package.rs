@@ -37,7 +37,11 @@ pub fn library_file_name(identifier: &str) -> String {
 /// Writes `<out_dir>/<name>.fmu` for model `M` from the shared library found in
 /// `binary_dir`: modelDescription.xml, binaries/linux64/<identifier>.so and
 /// documentation/index.html. Returns the archive's path.
-pub fn package_model<M: Model>(binary_dir: &Path, out_dir: &Path, generated_at: Option<String>) -> Result<PathBuf, PackageError> {
+pub fn package_model<M: Model>(
+    binary_dir: &Path,
+    out_dir: &Path,
+    generated_at: Option<String>,
+) -> Result<PathBuf, PackageError> {
     let info = M::info();
     let binary = binary_dir.join(library_file_name(info.identifier));
     if !binary.is_file() {
@@ -54,7 +58,10 @@ pub fn package_model<M: Model>(binary_dir: &Path, out_dir: &Path, generated_at: 
     let entries: Vec<(String, Vec<u8>)> = vec![
         ("modelDescription.xml".into(), xml.into_bytes()),
         (format!("binaries/linux64/{}.so", info.identifier), so),
-        ("documentation/index.html".into(), documentation::<M>().into_bytes()),
+        (
+            "documentation/index.html".into(),
+            documentation::<M>().into_bytes(),
+        ),
     ];
     write_archive(&target, &entries)?;
     Ok(target)

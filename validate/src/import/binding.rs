@@ -68,7 +68,8 @@ type Vr = u32;
 
 #[repr(C)]
 struct CallbackFunctions {
-    logger: unsafe extern "C" fn(*mut c_void, *const c_char, c_int, *const c_char, *const c_char, ...),
+    logger:
+        unsafe extern "C" fn(*mut c_void, *const c_char, c_int, *const c_char, *const c_char, ...),
     allocate: unsafe extern "C" fn(usize, usize) -> *mut c_void,
     free: unsafe extern "C" fn(*mut c_void),
     step_finished: Option<unsafe extern "C" fn(*mut c_void, c_int)>,
@@ -174,15 +175,40 @@ api! {
 
 /// Names of the functions every FMI 2.0 CS binary must export.
 pub const REQUIRED: [&str; 34] = [
-    "fmi2GetTypesPlatform", "fmi2GetVersion", "fmi2SetDebugLogging", "fmi2Instantiate",
-    "fmi2FreeInstance", "fmi2SetupExperiment", "fmi2EnterInitializationMode",
-    "fmi2ExitInitializationMode", "fmi2Terminate", "fmi2Reset", "fmi2GetReal", "fmi2GetInteger",
-    "fmi2GetBoolean", "fmi2GetString", "fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean",
-    "fmi2SetString", "fmi2GetFMUstate", "fmi2SetFMUstate", "fmi2FreeFMUstate",
-    "fmi2SerializedFMUstateSize", "fmi2SerializeFMUstate", "fmi2DeSerializeFMUstate",
-    "fmi2GetDirectionalDerivative", "fmi2SetRealInputDerivatives", "fmi2GetRealOutputDerivatives",
-    "fmi2DoStep", "fmi2CancelStep", "fmi2GetStatus", "fmi2GetRealStatus", "fmi2GetIntegerStatus",
-    "fmi2GetBooleanStatus", "fmi2GetStringStatus",
+    "fmi2GetTypesPlatform",
+    "fmi2GetVersion",
+    "fmi2SetDebugLogging",
+    "fmi2Instantiate",
+    "fmi2FreeInstance",
+    "fmi2SetupExperiment",
+    "fmi2EnterInitializationMode",
+    "fmi2ExitInitializationMode",
+    "fmi2Terminate",
+    "fmi2Reset",
+    "fmi2GetReal",
+    "fmi2GetInteger",
+    "fmi2GetBoolean",
+    "fmi2GetString",
+    "fmi2SetReal",
+    "fmi2SetInteger",
+    "fmi2SetBoolean",
+    "fmi2SetString",
+    "fmi2GetFMUstate",
+    "fmi2SetFMUstate",
+    "fmi2FreeFMUstate",
+    "fmi2SerializedFMUstateSize",
+    "fmi2SerializeFMUstate",
+    "fmi2DeSerializeFMUstate",
+    "fmi2GetDirectionalDerivative",
+    "fmi2SetRealInputDerivatives",
+    "fmi2GetRealOutputDerivatives",
+    "fmi2DoStep",
+    "fmi2CancelStep",
+    "fmi2GetStatus",
+    "fmi2GetRealStatus",
+    "fmi2GetIntegerStatus",
+    "fmi2GetBooleanStatus",
+    "fmi2GetStringStatus",
 ];
 
 /// A loaded FMU shared library.
@@ -194,7 +220,9 @@ pub struct Binary {
 
 impl std::fmt::Debug for Binary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Binary").field("missing", &self.missing).finish()
+        f.debug_struct("Binary")
+            .field("missing", &self.missing)
+            .finish()
     }
 }
 
@@ -225,7 +253,13 @@ impl Binary {
                 unsafe { lib.get::<*const c_void>(sym.as_bytes()) }.is_err()
             })
             .collect();
-        for essential in ["fmi2Instantiate", "fmi2FreeInstance", "fmi2DoStep", "fmi2GetReal", "fmi2SetReal"] {
+        for essential in [
+            "fmi2Instantiate",
+            "fmi2FreeInstance",
+            "fmi2DoStep",
+            "fmi2GetReal",
+            "fmi2SetReal",
+        ] {
             if missing.contains(&essential) {
                 return Err(LoadError {
                     path: path.display().to_string(),
@@ -233,7 +267,11 @@ impl Binary {
                 });
             }
         }
-        Ok(Arc::new(Self { api, _lib: lib, missing }))
+        Ok(Arc::new(Self {
+            api,
+            _lib: lib,
+            missing,
+        }))
     }
 
     /// Required functions the library does not export.
@@ -243,12 +281,20 @@ impl Binary {
 
     /// fmi2GetVersion.
     pub fn version(&self) -> Option<String> {
-        self.api.get_version.map(|f| unsafe { CStr::from_ptr(f()) }.to_string_lossy().into_owned())
+        self.api.get_version.map(|f| {
+            unsafe { CStr::from_ptr(f()) }
+                .to_string_lossy()
+                .into_owned()
+        })
     }
 
     /// fmi2GetTypesPlatform.
     pub fn types_platform(&self) -> Option<String> {
-        self.api.get_types_platform.map(|f| unsafe { CStr::from_ptr(f()) }.to_string_lossy().into_owned())
+        self.api.get_types_platform.map(|f| {
+            unsafe { CStr::from_ptr(f()) }
+                .to_string_lossy()
+                .into_owned()
+        })
     }
 
     /// Calls every function that takes an instance with a NULL instance and returns each
@@ -269,36 +315,125 @@ impl Binary {
             }
         };
         unsafe {
-            push("fmi2SetDebugLogging", a.set_debug_logging.map(|f| f(n, 1, 0, std::ptr::null())));
-            push("fmi2SetupExperiment", a.setup_experiment.map(|f| f(n, 0, 0.0, 0.0, 0, 1.0)));
-            push("fmi2EnterInitializationMode", a.enter_initialization_mode.map(|f| f(n)));
-            push("fmi2ExitInitializationMode", a.exit_initialization_mode.map(|f| f(n)));
+            push(
+                "fmi2SetDebugLogging",
+                a.set_debug_logging.map(|f| f(n, 1, 0, std::ptr::null())),
+            );
+            push(
+                "fmi2SetupExperiment",
+                a.setup_experiment.map(|f| f(n, 0, 0.0, 0.0, 0, 1.0)),
+            );
+            push(
+                "fmi2EnterInitializationMode",
+                a.enter_initialization_mode.map(|f| f(n)),
+            );
+            push(
+                "fmi2ExitInitializationMode",
+                a.exit_initialization_mode.map(|f| f(n)),
+            );
             push("fmi2Terminate", a.terminate.map(|f| f(n)));
             push("fmi2Reset", a.reset.map(|f| f(n)));
-            push("fmi2GetReal", a.get_real.map(|f| f(n, vr.as_ptr(), 1, real.as_mut_ptr())));
-            push("fmi2GetInteger", a.get_integer.map(|f| f(n, vr.as_ptr(), 1, int.as_mut_ptr())));
-            push("fmi2GetBoolean", a.get_boolean.map(|f| f(n, vr.as_ptr(), 1, int.as_mut_ptr())));
-            push("fmi2GetString", a.get_string.map(|f| f(n, vr.as_ptr(), 1, text.as_mut_ptr())));
-            push("fmi2SetReal", a.set_real.map(|f| f(n, vr.as_ptr(), 1, real.as_ptr())));
-            push("fmi2SetInteger", a.set_integer.map(|f| f(n, vr.as_ptr(), 1, int.as_ptr())));
-            push("fmi2SetBoolean", a.set_boolean.map(|f| f(n, vr.as_ptr(), 1, int.as_ptr())));
-            push("fmi2SetString", a.set_string.map(|f| f(n, vr.as_ptr(), 1, text.as_ptr())));
+            push(
+                "fmi2GetReal",
+                a.get_real.map(|f| f(n, vr.as_ptr(), 1, real.as_mut_ptr())),
+            );
+            push(
+                "fmi2GetInteger",
+                a.get_integer
+                    .map(|f| f(n, vr.as_ptr(), 1, int.as_mut_ptr())),
+            );
+            push(
+                "fmi2GetBoolean",
+                a.get_boolean
+                    .map(|f| f(n, vr.as_ptr(), 1, int.as_mut_ptr())),
+            );
+            push(
+                "fmi2GetString",
+                a.get_string
+                    .map(|f| f(n, vr.as_ptr(), 1, text.as_mut_ptr())),
+            );
+            push(
+                "fmi2SetReal",
+                a.set_real.map(|f| f(n, vr.as_ptr(), 1, real.as_ptr())),
+            );
+            push(
+                "fmi2SetInteger",
+                a.set_integer.map(|f| f(n, vr.as_ptr(), 1, int.as_ptr())),
+            );
+            push(
+                "fmi2SetBoolean",
+                a.set_boolean.map(|f| f(n, vr.as_ptr(), 1, int.as_ptr())),
+            );
+            push(
+                "fmi2SetString",
+                a.set_string.map(|f| f(n, vr.as_ptr(), 1, text.as_ptr())),
+            );
             push("fmi2GetFMUstate", a.get_fmu_state.map(|f| f(n, &mut state)));
             push("fmi2SetFMUstate", a.set_fmu_state.map(|f| f(n, state)));
-            push("fmi2FreeFMUstate", a.free_fmu_state.map(|f| f(n, &mut state)));
-            push("fmi2SerializedFMUstateSize", a.serialized_fmu_state_size.map(|f| f(n, state, &mut size)));
-            push("fmi2SerializeFMUstate", a.serialize_fmu_state.map(|f| f(n, state, std::ptr::null_mut(), 0)));
-            push("fmi2DeSerializeFMUstate", a.deserialize_fmu_state.map(|f| f(n, std::ptr::null(), 0, &mut state)));
-            push("fmi2GetDirectionalDerivative", a.get_directional_derivative.map(|f| f(n, vr.as_ptr(), 1, vr.as_ptr(), 1, real.as_ptr(), real.as_mut_ptr())));
-            push("fmi2SetRealInputDerivatives", a.set_real_input_derivatives.map(|f| f(n, vr.as_ptr(), 1, int.as_ptr(), real.as_ptr())));
-            push("fmi2GetRealOutputDerivatives", a.get_real_output_derivatives.map(|f| f(n, vr.as_ptr(), 1, int.as_ptr(), real.as_mut_ptr())));
+            push(
+                "fmi2FreeFMUstate",
+                a.free_fmu_state.map(|f| f(n, &mut state)),
+            );
+            push(
+                "fmi2SerializedFMUstateSize",
+                a.serialized_fmu_state_size.map(|f| f(n, state, &mut size)),
+            );
+            push(
+                "fmi2SerializeFMUstate",
+                a.serialize_fmu_state
+                    .map(|f| f(n, state, std::ptr::null_mut(), 0)),
+            );
+            push(
+                "fmi2DeSerializeFMUstate",
+                a.deserialize_fmu_state
+                    .map(|f| f(n, std::ptr::null(), 0, &mut state)),
+            );
+            push(
+                "fmi2GetDirectionalDerivative",
+                a.get_directional_derivative.map(|f| {
+                    f(
+                        n,
+                        vr.as_ptr(),
+                        1,
+                        vr.as_ptr(),
+                        1,
+                        real.as_ptr(),
+                        real.as_mut_ptr(),
+                    )
+                }),
+            );
+            push(
+                "fmi2SetRealInputDerivatives",
+                a.set_real_input_derivatives
+                    .map(|f| f(n, vr.as_ptr(), 1, int.as_ptr(), real.as_ptr())),
+            );
+            push(
+                "fmi2GetRealOutputDerivatives",
+                a.get_real_output_derivatives
+                    .map(|f| f(n, vr.as_ptr(), 1, int.as_ptr(), real.as_mut_ptr())),
+            );
             push("fmi2DoStep", a.do_step.map(|f| f(n, 0.0, 1.0, 0)));
             push("fmi2CancelStep", a.cancel_step.map(|f| f(n)));
-            push("fmi2GetStatus", a.get_status.map(|f| f(n, 0, int.as_mut_ptr())));
-            push("fmi2GetRealStatus", a.get_real_status.map(|f| f(n, 2, real.as_mut_ptr())));
-            push("fmi2GetIntegerStatus", a.get_integer_status.map(|f| f(n, 0, int.as_mut_ptr())));
-            push("fmi2GetBooleanStatus", a.get_boolean_status.map(|f| f(n, 3, int.as_mut_ptr())));
-            push("fmi2GetStringStatus", a.get_string_status.map(|f| f(n, 0, text.as_mut_ptr())));
+            push(
+                "fmi2GetStatus",
+                a.get_status.map(|f| f(n, 0, int.as_mut_ptr())),
+            );
+            push(
+                "fmi2GetRealStatus",
+                a.get_real_status.map(|f| f(n, 2, real.as_mut_ptr())),
+            );
+            push(
+                "fmi2GetIntegerStatus",
+                a.get_integer_status.map(|f| f(n, 0, int.as_mut_ptr())),
+            );
+            push(
+                "fmi2GetBooleanStatus",
+                a.get_boolean_status.map(|f| f(n, 3, int.as_mut_ptr())),
+            );
+            push(
+                "fmi2GetStringStatus",
+                a.get_string_status.map(|f| f(n, 0, text.as_mut_ptr())),
+            );
             if let Some(f) = a.free_instance {
                 f(n);
             }
@@ -343,7 +478,9 @@ unsafe impl Send for Instance {}
 
 impl std::fmt::Debug for Instance {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Instance").field("component", &self.component).finish()
+        f.debug_struct("Instance")
+            .field("component", &self.component)
+            .finish()
     }
 }
 
@@ -367,13 +504,29 @@ fn cstring(s: &str) -> CString {
 impl Instance {
     /// fmi2Instantiate. On failure the error carries what the FMU logged.
     pub fn instantiate(binary: &Arc<Binary>, args: &InstantiateArgs) -> Result<Self, CallError> {
-        let f = binary.api.instantiate.ok_or_else(|| absent("fmi2Instantiate"))?;
+        let f = binary
+            .api
+            .instantiate
+            .ok_or_else(|| absent("fmi2Instantiate"))?;
         let log: Box<Log> = Box::new(Mutex::new(Vec::new()));
         // SAFETY: the logger ignores the variadic part of the call, see `logger`.
         let logger_fn = unsafe {
             std::mem::transmute::<
-                unsafe extern "C" fn(*mut c_void, *const c_char, c_int, *const c_char, *const c_char),
-                unsafe extern "C" fn(*mut c_void, *const c_char, c_int, *const c_char, *const c_char, ...),
+                unsafe extern "C" fn(
+                    *mut c_void,
+                    *const c_char,
+                    c_int,
+                    *const c_char,
+                    *const c_char,
+                ),
+                unsafe extern "C" fn(
+                    *mut c_void,
+                    *const c_char,
+                    c_int,
+                    *const c_char,
+                    *const c_char,
+                    ...
+                ),
             >(logger)
         };
         let callbacks = Box::new(CallbackFunctions {
@@ -383,20 +536,31 @@ impl Instance {
             step_finished: None,
             environment: &*log as *const Log as *mut c_void,
         });
-        let strings = vec![cstring(&args.name), cstring(&args.guid), cstring(&args.resource_location)];
+        let strings = vec![
+            cstring(&args.name),
+            cstring(&args.guid),
+            cstring(&args.resource_location),
+        ];
         let component = unsafe {
             f(
                 strings[0].as_ptr(),
                 args.fmu_type,
                 strings[1].as_ptr(),
                 strings[2].as_ptr(),
-                if args.null_callbacks { std::ptr::null() } else { &*callbacks },
+                if args.null_callbacks {
+                    std::ptr::null()
+                } else {
+                    &*callbacks
+                },
                 0,
                 args.logging_on as c_int,
             )
         };
         if component.is_null() {
-            let messages = log.lock().map(|mut l| std::mem::take(&mut *l)).unwrap_or_default();
+            let messages = log
+                .lock()
+                .map(|mut l| std::mem::take(&mut *l))
+                .unwrap_or_default();
             return Err(CallError {
                 function: "fmi2Instantiate",
                 status: Status::Error,
@@ -414,7 +578,10 @@ impl Instance {
 
     /// Messages logged since the last call to this method.
     pub fn take_log(&self) -> Vec<LogMessage> {
-        self.log.lock().map(|mut l| std::mem::take(&mut *l)).unwrap_or_default()
+        self.log
+            .lock()
+            .map(|mut l| std::mem::take(&mut *l))
+            .unwrap_or_default()
     }
 
     fn check(&self, function: &'static str, status: c_int) -> Result<Status, CallError> {
@@ -431,7 +598,11 @@ impl Instance {
 
     /// fmi2SetDebugLogging.
     pub fn set_debug_logging(&self, on: bool, categories: &[&str]) -> Result<Status, CallError> {
-        let f = self.binary.api.set_debug_logging.ok_or_else(|| absent("fmi2SetDebugLogging"))?;
+        let f = self
+            .binary
+            .api
+            .set_debug_logging
+            .ok_or_else(|| absent("fmi2SetDebugLogging"))?;
         let owned: Vec<CString> = categories.iter().map(|c| cstring(c)).collect();
         let ptrs: Vec<*const c_char> = owned.iter().map(|c| c.as_ptr()).collect();
         let s = unsafe { f(self.component, on as c_int, ptrs.len(), ptrs.as_ptr()) };
@@ -439,8 +610,17 @@ impl Instance {
     }
 
     /// fmi2SetupExperiment.
-    pub fn setup_experiment(&self, tolerance: Option<f64>, start: f64, stop: Option<f64>) -> Result<Status, CallError> {
-        let f = self.binary.api.setup_experiment.ok_or_else(|| absent("fmi2SetupExperiment"))?;
+    pub fn setup_experiment(
+        &self,
+        tolerance: Option<f64>,
+        start: f64,
+        stop: Option<f64>,
+    ) -> Result<Status, CallError> {
+        let f = self
+            .binary
+            .api
+            .setup_experiment
+            .ok_or_else(|| absent("fmi2SetupExperiment"))?;
         let s = unsafe {
             f(
                 self.component,
@@ -456,19 +636,31 @@ impl Instance {
 
     /// fmi2EnterInitializationMode.
     pub fn enter_initialization_mode(&self) -> Result<Status, CallError> {
-        let f = self.binary.api.enter_initialization_mode.ok_or_else(|| absent("fmi2EnterInitializationMode"))?;
+        let f = self
+            .binary
+            .api
+            .enter_initialization_mode
+            .ok_or_else(|| absent("fmi2EnterInitializationMode"))?;
         self.check("fmi2EnterInitializationMode", unsafe { f(self.component) })
     }
 
     /// fmi2ExitInitializationMode.
     pub fn exit_initialization_mode(&self) -> Result<Status, CallError> {
-        let f = self.binary.api.exit_initialization_mode.ok_or_else(|| absent("fmi2ExitInitializationMode"))?;
+        let f = self
+            .binary
+            .api
+            .exit_initialization_mode
+            .ok_or_else(|| absent("fmi2ExitInitializationMode"))?;
         self.check("fmi2ExitInitializationMode", unsafe { f(self.component) })
     }
 
     /// fmi2Terminate.
     pub fn terminate(&self) -> Result<Status, CallError> {
-        let f = self.binary.api.terminate.ok_or_else(|| absent("fmi2Terminate"))?;
+        let f = self
+            .binary
+            .api
+            .terminate
+            .ok_or_else(|| absent("fmi2Terminate"))?;
         self.check("fmi2Terminate", unsafe { f(self.component) })
     }
 
@@ -480,131 +672,241 @@ impl Instance {
 
     /// fmi2GetReal.
     pub fn get_real(&self, vrs: &[u32]) -> Result<Vec<f64>, CallError> {
-        let f = self.binary.api.get_real.ok_or_else(|| absent("fmi2GetReal"))?;
+        let f = self
+            .binary
+            .api
+            .get_real
+            .ok_or_else(|| absent("fmi2GetReal"))?;
         let mut out = vec![0.0; vrs.len()];
-        self.check("fmi2GetReal", unsafe { f(self.component, vrs.as_ptr(), vrs.len(), out.as_mut_ptr()) })?;
+        self.check("fmi2GetReal", unsafe {
+            f(self.component, vrs.as_ptr(), vrs.len(), out.as_mut_ptr())
+        })?;
         Ok(out)
     }
 
     /// fmi2GetInteger.
     pub fn get_integer(&self, vrs: &[u32]) -> Result<Vec<i32>, CallError> {
-        let f = self.binary.api.get_integer.ok_or_else(|| absent("fmi2GetInteger"))?;
+        let f = self
+            .binary
+            .api
+            .get_integer
+            .ok_or_else(|| absent("fmi2GetInteger"))?;
         let mut out = vec![0; vrs.len()];
-        self.check("fmi2GetInteger", unsafe { f(self.component, vrs.as_ptr(), vrs.len(), out.as_mut_ptr()) })?;
+        self.check("fmi2GetInteger", unsafe {
+            f(self.component, vrs.as_ptr(), vrs.len(), out.as_mut_ptr())
+        })?;
         Ok(out)
     }
 
     /// fmi2GetBoolean.
     pub fn get_boolean(&self, vrs: &[u32]) -> Result<Vec<bool>, CallError> {
-        let f = self.binary.api.get_boolean.ok_or_else(|| absent("fmi2GetBoolean"))?;
+        let f = self
+            .binary
+            .api
+            .get_boolean
+            .ok_or_else(|| absent("fmi2GetBoolean"))?;
         let mut out = vec![0; vrs.len()];
-        self.check("fmi2GetBoolean", unsafe { f(self.component, vrs.as_ptr(), vrs.len(), out.as_mut_ptr()) })?;
+        self.check("fmi2GetBoolean", unsafe {
+            f(self.component, vrs.as_ptr(), vrs.len(), out.as_mut_ptr())
+        })?;
         Ok(out.into_iter().map(|v| v != 0).collect())
     }
 
     /// fmi2GetString (copied out at once).
     pub fn get_string(&self, vrs: &[u32]) -> Result<Vec<String>, CallError> {
-        let f = self.binary.api.get_string.ok_or_else(|| absent("fmi2GetString"))?;
+        let f = self
+            .binary
+            .api
+            .get_string
+            .ok_or_else(|| absent("fmi2GetString"))?;
         let mut out = vec![std::ptr::null(); vrs.len()];
-        self.check("fmi2GetString", unsafe { f(self.component, vrs.as_ptr(), vrs.len(), out.as_mut_ptr()) })?;
+        self.check("fmi2GetString", unsafe {
+            f(self.component, vrs.as_ptr(), vrs.len(), out.as_mut_ptr())
+        })?;
         Ok(out
             .into_iter()
-            .map(|p| if p.is_null() { String::new() } else { unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned() })
+            .map(|p| {
+                if p.is_null() {
+                    String::new()
+                } else {
+                    unsafe { CStr::from_ptr(p) }.to_string_lossy().into_owned()
+                }
+            })
             .collect())
     }
 
     /// fmi2SetReal.
     pub fn set_real(&self, vrs: &[u32], values: &[f64]) -> Result<Status, CallError> {
-        let f = self.binary.api.set_real.ok_or_else(|| absent("fmi2SetReal"))?;
+        let f = self
+            .binary
+            .api
+            .set_real
+            .ok_or_else(|| absent("fmi2SetReal"))?;
         let n = vrs.len().min(values.len());
-        self.check("fmi2SetReal", unsafe { f(self.component, vrs.as_ptr(), n, values.as_ptr()) })
+        self.check("fmi2SetReal", unsafe {
+            f(self.component, vrs.as_ptr(), n, values.as_ptr())
+        })
     }
 
     /// fmi2SetInteger.
     pub fn set_integer(&self, vrs: &[u32], values: &[i32]) -> Result<Status, CallError> {
-        let f = self.binary.api.set_integer.ok_or_else(|| absent("fmi2SetInteger"))?;
+        let f = self
+            .binary
+            .api
+            .set_integer
+            .ok_or_else(|| absent("fmi2SetInteger"))?;
         let n = vrs.len().min(values.len());
-        self.check("fmi2SetInteger", unsafe { f(self.component, vrs.as_ptr(), n, values.as_ptr()) })
+        self.check("fmi2SetInteger", unsafe {
+            f(self.component, vrs.as_ptr(), n, values.as_ptr())
+        })
     }
 
     /// fmi2SetBoolean.
     pub fn set_boolean(&self, vrs: &[u32], values: &[bool]) -> Result<Status, CallError> {
-        let f = self.binary.api.set_boolean.ok_or_else(|| absent("fmi2SetBoolean"))?;
+        let f = self
+            .binary
+            .api
+            .set_boolean
+            .ok_or_else(|| absent("fmi2SetBoolean"))?;
         let ints: Vec<c_int> = values.iter().map(|b| *b as c_int).collect();
         let n = vrs.len().min(ints.len());
-        self.check("fmi2SetBoolean", unsafe { f(self.component, vrs.as_ptr(), n, ints.as_ptr()) })
+        self.check("fmi2SetBoolean", unsafe {
+            f(self.component, vrs.as_ptr(), n, ints.as_ptr())
+        })
     }
 
     /// fmi2SetString.
     pub fn set_string(&self, vrs: &[u32], values: &[&str]) -> Result<Status, CallError> {
-        let f = self.binary.api.set_string.ok_or_else(|| absent("fmi2SetString"))?;
+        let f = self
+            .binary
+            .api
+            .set_string
+            .ok_or_else(|| absent("fmi2SetString"))?;
         let owned: Vec<CString> = values.iter().map(|s| cstring(s)).collect();
         let ptrs: Vec<*const c_char> = owned.iter().map(|c| c.as_ptr()).collect();
         let n = vrs.len().min(ptrs.len());
-        self.check("fmi2SetString", unsafe { f(self.component, vrs.as_ptr(), n, ptrs.as_ptr()) })
+        self.check("fmi2SetString", unsafe {
+            f(self.component, vrs.as_ptr(), n, ptrs.as_ptr())
+        })
     }
 
     /// fmi2DoStep.
     pub fn do_step(&self, t: f64, h: f64) -> Result<Status, CallError> {
-        let f = self.binary.api.do_step.ok_or_else(|| absent("fmi2DoStep"))?;
+        let f = self
+            .binary
+            .api
+            .do_step
+            .ok_or_else(|| absent("fmi2DoStep"))?;
         self.check("fmi2DoStep", unsafe { f(self.component, t, h, 0) })
     }
 
     /// fmi2CancelStep.
     pub fn cancel_step(&self) -> Result<Status, CallError> {
-        let f = self.binary.api.cancel_step.ok_or_else(|| absent("fmi2CancelStep"))?;
+        let f = self
+            .binary
+            .api
+            .cancel_step
+            .ok_or_else(|| absent("fmi2CancelStep"))?;
         self.check("fmi2CancelStep", unsafe { f(self.component) })
     }
 
     /// fmi2GetRealStatus.
     pub fn get_real_status(&self, kind: i32) -> Result<f64, CallError> {
-        let f = self.binary.api.get_real_status.ok_or_else(|| absent("fmi2GetRealStatus"))?;
+        let f = self
+            .binary
+            .api
+            .get_real_status
+            .ok_or_else(|| absent("fmi2GetRealStatus"))?;
         let mut v = 0.0;
-        self.check("fmi2GetRealStatus", unsafe { f(self.component, kind, &mut v) })?;
+        self.check("fmi2GetRealStatus", unsafe {
+            f(self.component, kind, &mut v)
+        })?;
         Ok(v)
     }
 
     /// fmi2GetBooleanStatus.
     pub fn get_boolean_status(&self, kind: i32) -> Result<bool, CallError> {
-        let f = self.binary.api.get_boolean_status.ok_or_else(|| absent("fmi2GetBooleanStatus"))?;
+        let f = self
+            .binary
+            .api
+            .get_boolean_status
+            .ok_or_else(|| absent("fmi2GetBooleanStatus"))?;
         let mut v = 0;
-        self.check("fmi2GetBooleanStatus", unsafe { f(self.component, kind, &mut v) })?;
+        self.check("fmi2GetBooleanStatus", unsafe {
+            f(self.component, kind, &mut v)
+        })?;
         Ok(v != 0)
     }
 
     /// fmi2GetStatus.
     pub fn get_status(&self, kind: i32) -> Result<i32, CallError> {
-        let f = self.binary.api.get_status.ok_or_else(|| absent("fmi2GetStatus"))?;
+        let f = self
+            .binary
+            .api
+            .get_status
+            .ok_or_else(|| absent("fmi2GetStatus"))?;
         let mut v = 0;
         self.check("fmi2GetStatus", unsafe { f(self.component, kind, &mut v) })?;
         Ok(v)
     }
 
     /// fmi2GetDirectionalDerivative with one unknown and one known.
-    pub fn get_directional_derivative(&self, unknown: u32, known: u32, seed: f64) -> Result<f64, CallError> {
-        let f = self.binary.api.get_directional_derivative.ok_or_else(|| absent("fmi2GetDirectionalDerivative"))?;
+    pub fn get_directional_derivative(
+        &self,
+        unknown: u32,
+        known: u32,
+        seed: f64,
+    ) -> Result<f64, CallError> {
+        let f = self
+            .binary
+            .api
+            .get_directional_derivative
+            .ok_or_else(|| absent("fmi2GetDirectionalDerivative"))?;
         let mut out = 0.0;
-        self.check("fmi2GetDirectionalDerivative", unsafe { f(self.component, &unknown, 1, &known, 1, &seed, &mut out) })?;
+        self.check("fmi2GetDirectionalDerivative", unsafe {
+            f(self.component, &unknown, 1, &known, 1, &seed, &mut out)
+        })?;
         Ok(out)
     }
 
     /// fmi2SetRealInputDerivatives for one input.
-    pub fn set_real_input_derivative(&self, vr: u32, order: i32, value: f64) -> Result<Status, CallError> {
-        let f = self.binary.api.set_real_input_derivatives.ok_or_else(|| absent("fmi2SetRealInputDerivatives"))?;
-        self.check("fmi2SetRealInputDerivatives", unsafe { f(self.component, &vr, 1, &order, &value) })
+    pub fn set_real_input_derivative(
+        &self,
+        vr: u32,
+        order: i32,
+        value: f64,
+    ) -> Result<Status, CallError> {
+        let f = self
+            .binary
+            .api
+            .set_real_input_derivatives
+            .ok_or_else(|| absent("fmi2SetRealInputDerivatives"))?;
+        self.check("fmi2SetRealInputDerivatives", unsafe {
+            f(self.component, &vr, 1, &order, &value)
+        })
     }
 
     /// fmi2GetRealOutputDerivatives for one output.
     pub fn get_real_output_derivative(&self, vr: u32, order: i32) -> Result<f64, CallError> {
-        let f = self.binary.api.get_real_output_derivatives.ok_or_else(|| absent("fmi2GetRealOutputDerivatives"))?;
+        let f = self
+            .binary
+            .api
+            .get_real_output_derivatives
+            .ok_or_else(|| absent("fmi2GetRealOutputDerivatives"))?;
         let mut out = 0.0;
-        self.check("fmi2GetRealOutputDerivatives", unsafe { f(self.component, &vr, 1, &order, &mut out) })?;
+        self.check("fmi2GetRealOutputDerivatives", unsafe {
+            f(self.component, &vr, 1, &order, &mut out)
+        })?;
         Ok(out)
     }
 
     /// fmi2GetFMUstate into a new handle.
     pub fn get_fmu_state(&self) -> Result<FmuState, CallError> {
-        let f = self.binary.api.get_fmu_state.ok_or_else(|| absent("fmi2GetFMUstate"))?;
+        let f = self
+            .binary
+            .api
+            .get_fmu_state
+            .ok_or_else(|| absent("fmi2GetFMUstate"))?;
         let mut state = std::ptr::null_mut();
         self.check("fmi2GetFMUstate", unsafe { f(self.component, &mut state) })?;
         Ok(FmuState(state))
@@ -612,32 +914,70 @@ impl Instance {
 
     /// fmi2SetFMUstate.
     pub fn set_fmu_state(&self, state: &FmuState) -> Result<Status, CallError> {
-        let f = self.binary.api.set_fmu_state.ok_or_else(|| absent("fmi2SetFMUstate"))?;
+        let f = self
+            .binary
+            .api
+            .set_fmu_state
+            .ok_or_else(|| absent("fmi2SetFMUstate"))?;
         self.check("fmi2SetFMUstate", unsafe { f(self.component, state.0) })
     }
 
     /// fmi2FreeFMUstate.
     pub fn free_fmu_state(&self, mut state: FmuState) -> Result<Status, CallError> {
-        let f = self.binary.api.free_fmu_state.ok_or_else(|| absent("fmi2FreeFMUstate"))?;
-        self.check("fmi2FreeFMUstate", unsafe { f(self.component, &mut state.0) })
+        let f = self
+            .binary
+            .api
+            .free_fmu_state
+            .ok_or_else(|| absent("fmi2FreeFMUstate"))?;
+        self.check("fmi2FreeFMUstate", unsafe {
+            f(self.component, &mut state.0)
+        })
     }
 
     /// fmi2SerializedFMUstateSize + fmi2SerializeFMUstate.
     pub fn serialize_fmu_state(&self, state: &FmuState) -> Result<Vec<u8>, CallError> {
-        let size_f = self.binary.api.serialized_fmu_state_size.ok_or_else(|| absent("fmi2SerializedFMUstateSize"))?;
-        let f = self.binary.api.serialize_fmu_state.ok_or_else(|| absent("fmi2SerializeFMUstate"))?;
+        let size_f = self
+            .binary
+            .api
+            .serialized_fmu_state_size
+            .ok_or_else(|| absent("fmi2SerializedFMUstateSize"))?;
+        let f = self
+            .binary
+            .api
+            .serialize_fmu_state
+            .ok_or_else(|| absent("fmi2SerializeFMUstate"))?;
         let mut size = 0usize;
-        self.check("fmi2SerializedFMUstateSize", unsafe { size_f(self.component, state.0, &mut size) })?;
+        self.check("fmi2SerializedFMUstateSize", unsafe {
+            size_f(self.component, state.0, &mut size)
+        })?;
         let mut bytes = vec![0u8; size];
-        self.check("fmi2SerializeFMUstate", unsafe { f(self.component, state.0, bytes.as_mut_ptr() as *mut c_char, size) })?;
+        self.check("fmi2SerializeFMUstate", unsafe {
+            f(
+                self.component,
+                state.0,
+                bytes.as_mut_ptr() as *mut c_char,
+                size,
+            )
+        })?;
         Ok(bytes)
     }
 
     /// fmi2DeSerializeFMUstate into a new handle.
     pub fn deserialize_fmu_state(&self, bytes: &[u8]) -> Result<FmuState, CallError> {
-        let f = self.binary.api.deserialize_fmu_state.ok_or_else(|| absent("fmi2DeSerializeFMUstate"))?;
+        let f = self
+            .binary
+            .api
+            .deserialize_fmu_state
+            .ok_or_else(|| absent("fmi2DeSerializeFMUstate"))?;
         let mut state = std::ptr::null_mut();
-        self.check("fmi2DeSerializeFMUstate", unsafe { f(self.component, bytes.as_ptr() as *const c_char, bytes.len(), &mut state) })?;
+        self.check("fmi2DeSerializeFMUstate", unsafe {
+            f(
+                self.component,
+                bytes.as_ptr() as *const c_char,
+                bytes.len(),
+                &mut state,
+            )
+        })?;
         Ok(FmuState(state))
     }
 
@@ -654,22 +994,102 @@ impl Instance {
         let vr = [0u32];
         let mut out = Vec::new();
         unsafe {
-            if let Some(f) = a.get_real { out.push(("fmi2GetReal(vr=NULL)", Status::from(f(c, std::ptr::null(), 1, [0.0].as_mut_ptr())))); }
-            if let Some(f) = a.get_real { out.push(("fmi2GetReal(value=NULL)", Status::from(f(c, vr.as_ptr(), 1, std::ptr::null_mut())))); }
-            if let Some(f) = a.set_real { out.push(("fmi2SetReal(value=NULL)", Status::from(f(c, vr.as_ptr(), 1, std::ptr::null())))); }
-            if let Some(f) = a.get_integer { out.push(("fmi2GetInteger(value=NULL)", Status::from(f(c, vr.as_ptr(), 1, std::ptr::null_mut())))); }
-            if let Some(f) = a.set_integer { out.push(("fmi2SetInteger(vr=NULL)", Status::from(f(c, std::ptr::null(), 1, [0].as_ptr())))); }
-            if let Some(f) = a.get_boolean { out.push(("fmi2GetBoolean(value=NULL)", Status::from(f(c, vr.as_ptr(), 1, std::ptr::null_mut())))); }
-            if let Some(f) = a.set_boolean { out.push(("fmi2SetBoolean(value=NULL)", Status::from(f(c, vr.as_ptr(), 1, std::ptr::null())))); }
-            if let Some(f) = a.get_string { out.push(("fmi2GetString(value=NULL)", Status::from(f(c, vr.as_ptr(), 1, std::ptr::null_mut())))); }
-            if let Some(f) = a.set_string { out.push(("fmi2SetString(value=NULL)", Status::from(f(c, vr.as_ptr(), 1, [std::ptr::null()].as_ptr())))); }
-            if let Some(f) = a.set_debug_logging { out.push(("fmi2SetDebugLogging(categories=NULL)", Status::from(f(c, 1, 2, std::ptr::null())))); }
-            if let Some(f) = a.get_fmu_state { out.push(("fmi2GetFMUstate(FMUstate=NULL)", Status::from(f(c, std::ptr::null_mut())))); }
-            if let Some(f) = a.set_fmu_state { out.push(("fmi2SetFMUstate(FMUstate=NULL)", Status::from(f(c, std::ptr::null_mut())))); }
-            if let Some(f) = a.free_fmu_state { out.push(("fmi2FreeFMUstate(FMUstate=NULL)", Status::from(f(c, std::ptr::null_mut())))); }
-            if let Some(f) = a.serialized_fmu_state_size { out.push(("fmi2SerializedFMUstateSize(size=NULL)", Status::from(f(c, std::ptr::null_mut(), std::ptr::null_mut())))); }
-            if let Some(f) = a.deserialize_fmu_state { out.push(("fmi2DeSerializeFMUstate(data=NULL)", Status::from(f(c, std::ptr::null(), 8, &mut std::ptr::null_mut())))); }
-            if let Some(f) = a.get_real_status { out.push(("fmi2GetRealStatus(value=NULL)", Status::from(f(c, 2, std::ptr::null_mut())))); }
+            if let Some(f) = a.get_real {
+                out.push((
+                    "fmi2GetReal(vr=NULL)",
+                    Status::from(f(c, std::ptr::null(), 1, [0.0].as_mut_ptr())),
+                ));
+            }
+            if let Some(f) = a.get_real {
+                out.push((
+                    "fmi2GetReal(value=NULL)",
+                    Status::from(f(c, vr.as_ptr(), 1, std::ptr::null_mut())),
+                ));
+            }
+            if let Some(f) = a.set_real {
+                out.push((
+                    "fmi2SetReal(value=NULL)",
+                    Status::from(f(c, vr.as_ptr(), 1, std::ptr::null())),
+                ));
+            }
+            if let Some(f) = a.get_integer {
+                out.push((
+                    "fmi2GetInteger(value=NULL)",
+                    Status::from(f(c, vr.as_ptr(), 1, std::ptr::null_mut())),
+                ));
+            }
+            if let Some(f) = a.set_integer {
+                out.push((
+                    "fmi2SetInteger(vr=NULL)",
+                    Status::from(f(c, std::ptr::null(), 1, [0].as_ptr())),
+                ));
+            }
+            if let Some(f) = a.get_boolean {
+                out.push((
+                    "fmi2GetBoolean(value=NULL)",
+                    Status::from(f(c, vr.as_ptr(), 1, std::ptr::null_mut())),
+                ));
+            }
+            if let Some(f) = a.set_boolean {
+                out.push((
+                    "fmi2SetBoolean(value=NULL)",
+                    Status::from(f(c, vr.as_ptr(), 1, std::ptr::null())),
+                ));
+            }
+            if let Some(f) = a.get_string {
+                out.push((
+                    "fmi2GetString(value=NULL)",
+                    Status::from(f(c, vr.as_ptr(), 1, std::ptr::null_mut())),
+                ));
+            }
+            if let Some(f) = a.set_string {
+                out.push((
+                    "fmi2SetString(value=NULL)",
+                    Status::from(f(c, vr.as_ptr(), 1, [std::ptr::null()].as_ptr())),
+                ));
+            }
+            if let Some(f) = a.set_debug_logging {
+                out.push((
+                    "fmi2SetDebugLogging(categories=NULL)",
+                    Status::from(f(c, 1, 2, std::ptr::null())),
+                ));
+            }
+            if let Some(f) = a.get_fmu_state {
+                out.push((
+                    "fmi2GetFMUstate(FMUstate=NULL)",
+                    Status::from(f(c, std::ptr::null_mut())),
+                ));
+            }
+            if let Some(f) = a.set_fmu_state {
+                out.push((
+                    "fmi2SetFMUstate(FMUstate=NULL)",
+                    Status::from(f(c, std::ptr::null_mut())),
+                ));
+            }
+            if let Some(f) = a.free_fmu_state {
+                out.push((
+                    "fmi2FreeFMUstate(FMUstate=NULL)",
+                    Status::from(f(c, std::ptr::null_mut())),
+                ));
+            }
+            if let Some(f) = a.serialized_fmu_state_size {
+                out.push((
+                    "fmi2SerializedFMUstateSize(size=NULL)",
+                    Status::from(f(c, std::ptr::null_mut(), std::ptr::null_mut())),
+                ));
+            }
+            if let Some(f) = a.deserialize_fmu_state {
+                out.push((
+                    "fmi2DeSerializeFMUstate(data=NULL)",
+                    Status::from(f(c, std::ptr::null(), 8, &mut std::ptr::null_mut())),
+                ));
+            }
+            if let Some(f) = a.get_real_status {
+                out.push((
+                    "fmi2GetRealStatus(value=NULL)",
+                    Status::from(f(c, 2, std::ptr::null_mut())),
+                ));
+            }
         }
         out
     }

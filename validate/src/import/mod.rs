@@ -116,7 +116,10 @@ impl Fmu {
             .join("binaries/linux64")
             .join(format!("{}.so", cs.model_identifier));
         if !so.is_file() {
-            return Err(ImportError::NoBinary(label, format!("expected {}", so.display())));
+            return Err(ImportError::NoBinary(
+                label,
+                format!("expected {}", so.display()),
+            ));
         }
         let binary = Binary::load(&so)?;
         Ok(Self {

@@ -65,7 +65,9 @@ pub fn unpack_with(archive: &Path, target: &Path, limits: Limits) -> Result<(), 
     }
     let mut total = 0u64;
     for i in 0..zip.len() {
-        let mut entry = zip.by_index(i).map_err(|e| UnpackError::Zip(label.clone(), e))?;
+        let mut entry = zip
+            .by_index(i)
+            .map_err(|e| UnpackError::Zip(label.clone(), e))?;
         let name = entry
             .name()
             .map_err(|e| UnpackError::Zip(label.clone(), e))?
