@@ -293,3 +293,65 @@ fn strings_and_integer_getters_work() {
     assert_eq!(inst.get_boolean(&[0, 1]).unwrap(), vec![true, true]);
     assert_eq!(inst.get_real(&[]).unwrap(), Vec::<f64>::new());
 }
+
+#[test]
+fn every_function_checks_the_state_it_is_called_in() {
+    let fmu = controller();
+    let (r, q, b) = (vr(&fmu, "r"), vr(&fmu, "q_order"), vr(&fmu, "dob_enabled"));
+    // Instantiated: no getters, no stepping, no exit, no terminate, no status.
+    let inst = fmu.instantiate("c").unwrap();
+    expect_error(inst.get_real(&[r]), &["fmi2GetReal", "Instantiated"]);
+    expect_error(inst.get_integer(&[q]), &["fmi2GetInteger", "Instantiated"]);
+    expect_error(inst.get_boolean(&[b]), &["fmi2GetBoolean", "Instantiated"]);
+    expect_error(inst.get_string(&[0]), &["fmi2GetString", "Instantiated"]);
+    expect_error(
+        inst.get_real_status(2),
+        &["fmi2GetRealStatus", "Instantiated"],
+    );
+    expect_error(
+        inst.get_boolean_status(3),
+        &["fmi2GetBooleanStatus", "Instantiated"],
+    );
+    expect_error(inst.do_step(0.0, 0.1), &["fmi2DoStep", "Instantiated"]);
+    expect_error(
+        inst.exit_initialization_mode(),
+        &["fmi2ExitInitializationMode", "Instantiated"],
+    );
+    expect_error(inst.terminate(), &["fmi2Terminate", "Instantiated"]);
+    // Stepping: no setup, no enter/exit, no fixed parameters.
+    let inst = stepping(&fmu, "c");
+    expect_error(
+        inst.setup_experiment(None, 0.0, None),
+        &["fmi2SetupExperiment", "StepComplete"],
+    );
+    expect_error(
+        inst.enter_initialization_mode(),
+        &["fmi2EnterInitializationMode", "StepComplete"],
+    );
+    expect_error(
+        inst.exit_initialization_mode(),
+        &["fmi2ExitInitializationMode", "StepComplete"],
+    );
+    expect_error(
+        inst.set_integer(&[q], &[2]),
+        &["fmi2SetInteger", "q_order", "StepComplete"],
+    );
+    expect_error(
+        inst.set_boolean(&[vr(&fmu, "feedback_from_model")], &[false]),
+        &["fmi2SetBoolean", "feedback_from_model"],
+    );
+    // Terminated: no setters, no stepping, no second terminate; getters and state saving work.
+    inst.terminate().unwrap();
+    expect_error(inst.set_real(&[r], &[1.0]), &["fmi2SetReal", "Terminated"]);
+    expect_error(
+        inst.set_integer(&[q], &[1]),
+        &["fmi2SetInteger", "Terminated"],
+    );
+    expect_error(
+        inst.set_boolean(&[b], &[true]),
+        &["fmi2SetBoolean", "Terminated"],
+    );
+    expect_error(inst.do_step(0.0, 0.1), &["fmi2DoStep", "Terminated"]);
+    expect_error(inst.terminate(), &["fmi2Terminate", "Terminated"]);
+    assert!(inst.get_real(&[r]).is_ok() && inst.get_fmu_state().is_ok());
+}
