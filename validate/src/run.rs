@@ -1,7 +1,7 @@
 //! The main job: run every scenario in a folder and write CSVs, plots and the report.
 
 use crate::report;
-use crate::scenario::{Scenario, ScenarioError};
+use crate::scenario::{CaseResult, Scenario, ScenarioError};
 use std::path::{Path, PathBuf};
 
 /// Outcome of the whole suite.
@@ -59,18 +59,22 @@ pub fn run_all(scenario_dir: &Path, fmu_dir: &Path, out: &Path) -> Result<Summar
             crate::csv::write_csv(&thinned, &path).map_err(io(&path))?;
         }
         let mut plots = Vec::new();
-        for m in &scenario.metrics {
-            let file = format!("{}/{}.svg", scenario.name, m.name);
-            let title = format!("{}: {}", scenario.title, m.signal);
+        for spec in scenario.plot_specs() {
+            let file = format!("{}/{}.svg", scenario.name, spec.name);
+            let chosen: Vec<CaseResult> = results
+                .iter()
+                .filter(|r| spec.cases.is_empty() || spec.cases.contains(&r.name))
+                .cloned()
+                .collect();
             report::plot(
                 &out.join(&file),
-                &title,
-                &m.signal,
-                Some(&m.reference),
-                &results,
+                &spec.title,
+                &spec.signal,
+                spec.reference.as_deref(),
+                &chosen,
             )
             .map_err(|e| ScenarioError::Invalid(scenario.name.clone(), format!("plot: {e}")))?;
-            plots.push((title, file));
+            plots.push((spec.title, file));
         }
         let claims = scenario.judge(&results);
         for c in &claims {

@@ -29,6 +29,24 @@ pub struct MetricSpec {
     pub to: Option<f64>,
 }
 
+/// A plot of one recorded variable for some cases (a thesis figure).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlotSpec {
+    /// File name (without extension) and identifier.
+    pub name: String,
+    /// Title, e.g. the thesis figure it corresponds to.
+    pub title: String,
+    /// Recorded variable drawn.
+    pub signal: String,
+    /// Recorded variable drawn as the reference (from the first case).
+    #[serde(default)]
+    pub reference: Option<String>,
+    /// Cases drawn (default: all).
+    #[serde(default)]
+    pub cases: Vec<String>,
+}
+
 /// One case: the base setup with some parameters and signals changed.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -111,6 +129,9 @@ pub struct Scenario {
     /// Metrics.
     #[serde(default)]
     pub metrics: Vec<MetricSpec>,
+    /// Plots (default: one per metric with every case).
+    #[serde(default)]
+    pub plots: Vec<PlotSpec>,
     /// Cases (at least one).
     pub cases: Vec<Case>,
     /// Claims checked on the results.
@@ -227,6 +248,18 @@ impl Scenario {
                 }
             }
         }
+        for plot in &self.plots {
+            for v in std::iter::once(&plot.signal).chain(plot.reference.iter()) {
+                if !self.record.contains(v) {
+                    return Err(
+                        self.invalid(format!("plot {}: \"{v}\" is not in record", plot.name))
+                    );
+                }
+            }
+            if let Some(c) = plot.cases.iter().find(|c| !names.contains(c.as_str())) {
+                return Err(self.invalid(format!("plot {}: no case \"{c}\"", plot.name)));
+            }
+        }
         for claim in &self.claims {
             let Some((metric, kind)) = split_metric(&claim.metric) else {
                 return Err(self.invalid(format!(
@@ -323,6 +356,23 @@ impl Scenario {
     /// The case called `name`.
     pub fn case(&self, name: &str) -> Option<&Case> {
         self.cases.iter().find(|c| c.name == name)
+    }
+
+    /// The plots to draw: the declared ones, or one per metric with every case.
+    pub fn plot_specs(&self) -> Vec<PlotSpec> {
+        if !self.plots.is_empty() {
+            return self.plots.clone();
+        }
+        self.metrics
+            .iter()
+            .map(|m| PlotSpec {
+                name: m.name.clone(),
+                title: format!("{}: {}", self.title, m.signal),
+                signal: m.signal.clone(),
+                reference: Some(m.reference.clone()),
+                cases: Vec::new(),
+            })
+            .collect()
     }
 
     /// Runs one case with an optional step override.
