@@ -497,86 +497,99 @@ impl<M: Model> Instance<M> {
         Status::Ok
     }
 
-    /// fmi2SetReal: rejects NaN, ±Inf and values outside [min, max].
-    pub fn set_real(&mut self, vrs: &[u32], values: &[f64]) -> Status {
-        let checked = self.check_set("fmi2SetReal", Access::Real, vrs, |v, k| {
-            let x = values[k];
-            if !x.is_finite() {
-                return Some(format!("value {x} is not a finite number"));
-            }
-            if let Kind::Real { min, max, .. } = v.kind {
-                if min.is_some_and(|lo| x < lo) || max.is_some_and(|hi| x > hi) {
-                    return Some(format!(
-                        "value {x} is outside [{}, {}]",
-                        min.map_or("-inf".into(), |m| m.to_string()),
-                        max.map_or("inf".into(), |m| m.to_string())
-                    ));
-                }
-            }
-            None
-        });
+    /// The common path of the four setters: check everything, then apply every value, then
+    /// let a running model accept retuned parameters (or roll back).
+    fn set<T: std::fmt::Debug>(
+        &mut self,
+        func: &str,
+        access: Access,
+        vrs: &[u32],
+        values: &[T],
+        check_value: impl Fn(&Variable, &T) -> Option<String>,
+        apply: impl Fn(&mut Values, u32, &T),
+    ) -> Status {
+        let checked = self.check_set(func, access, vrs, |v, k| check_value(v, &values[k]));
         match checked {
             Ok(indices) => {
                 let previous = self.tunes(&indices).then(|| self.sim.values.clone());
                 for (vr, x) in vrs.iter().zip(values) {
-                    self.sim.values.set_real(*vr, *x);
+                    apply(&mut self.sim.values, *vr, x);
                 }
-                self.trace(|| format!("fmi2SetReal(vr={vrs:?}, value={values:?})"));
-                self.after_set("fmi2SetReal", previous)
+                self.trace(|| format!("{func}(vr={vrs:?}, value={values:?})"));
+                self.after_set(func, previous)
             }
             Err(s) => s,
         }
+    }
+
+    /// fmi2SetReal: rejects NaN, ±Inf and values outside [min, max].
+    pub fn set_real(&mut self, vrs: &[u32], values: &[f64]) -> Status {
+        let check = |v: &Variable, x: &f64| {
+            if !x.is_finite() {
+                return Some(format!("value {x} is not a finite number"));
+            }
+            let Kind::Real { min, max, .. } = v.kind else {
+                return None;
+            };
+            (min.is_some_and(|lo| *x < lo) || max.is_some_and(|hi| *x > hi)).then(|| {
+                format!(
+                    "value {x} is outside [{}, {}]",
+                    min.map_or("-inf".into(), |m| m.to_string()),
+                    max.map_or("inf".into(), |m| m.to_string())
+                )
+            })
+        };
+        self.set(
+            "fmi2SetReal",
+            Access::Real,
+            vrs,
+            values,
+            check,
+            |s, vr, x| s.set_real(vr, *x),
+        )
     }
 
     /// fmi2SetInteger: rejects values outside [min, max].
     pub fn set_integer(&mut self, vrs: &[u32], values: &[i32]) -> Status {
-        let checked = self.check_set("fmi2SetInteger", Access::Integer, vrs, |v, k| {
-            let x = values[k];
-            if let Kind::Integer { min, max, .. } = v.kind {
-                if min.is_some_and(|lo| x < lo) || max.is_some_and(|hi| x > hi) {
-                    return Some(format!("value {x} is outside [{min:?}, {max:?}]"));
-                }
-            }
-            None
-        });
-        match checked {
-            Ok(indices) => {
-                let previous = self.tunes(&indices).then(|| self.sim.values.clone());
-                for (vr, x) in vrs.iter().zip(values) {
-                    self.sim.values.set_integer(*vr, *x);
-                }
-                self.after_set("fmi2SetInteger", previous)
-            }
-            Err(s) => s,
-        }
+        let check = |v: &Variable, x: &i32| {
+            let Kind::Integer { min, max, .. } = v.kind else {
+                return None;
+            };
+            (min.is_some_and(|lo| *x < lo) || max.is_some_and(|hi| *x > hi))
+                .then(|| format!("value {x} is outside [{min:?}, {max:?}]"))
+        };
+        self.set(
+            "fmi2SetInteger",
+            Access::Integer,
+            vrs,
+            values,
+            check,
+            |s, vr, x| s.set_integer(vr, *x),
+        )
     }
 
     /// fmi2SetBoolean.
     pub fn set_boolean(&mut self, vrs: &[u32], values: &[bool]) -> Status {
-        match self.check_set("fmi2SetBoolean", Access::Boolean, vrs, |_, _| None) {
-            Ok(indices) => {
-                let previous = self.tunes(&indices).then(|| self.sim.values.clone());
-                for (vr, x) in vrs.iter().zip(values) {
-                    self.sim.values.set_boolean(*vr, *x);
-                }
-                self.after_set("fmi2SetBoolean", previous)
-            }
-            Err(s) => s,
-        }
+        self.set(
+            "fmi2SetBoolean",
+            Access::Boolean,
+            vrs,
+            values,
+            |_, _| None,
+            |s, vr, x| s.set_boolean(vr, *x),
+        )
     }
 
     /// fmi2SetString.
     pub fn set_string(&mut self, vrs: &[u32], values: &[String]) -> Status {
-        match self.check_set("fmi2SetString", Access::String, vrs, |_, _| None) {
-            Ok(indices) => {
-                let previous = self.tunes(&indices).then(|| self.sim.values.clone());
-                for (vr, x) in vrs.iter().zip(values) {
-                    self.sim.values.set_string(*vr, x.clone());
-                }
-                self.after_set("fmi2SetString", previous)
-            }
-            Err(s) => s,
-        }
+        self.set(
+            "fmi2SetString",
+            Access::String,
+            vrs,
+            values,
+            |_, _| None,
+            |s, vr, x| s.set_string(vr, x.clone()),
+        )
     }
 
     /// fmi2DoStep.
