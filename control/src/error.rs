@@ -25,6 +25,22 @@ pub enum DesignError {
         /// Denominator degree.
         den: usize,
     },
+    /// The model has a pole in the closed right half-plane: IMC needs a stable model.
+    #[error("{element}: unstable pole {pole}; IMC and DOB designs need a stable model")]
+    UnstablePole {
+        /// Which element.
+        element: String,
+        /// The pole, as text.
+        pole: String,
+    },
+    /// The model has a zero on the imaginary axis: its inverse has a pole there.
+    #[error("{element}: zero {zero} on the imaginary axis; the model cannot be inverted (at s = 0 the steady-state gain is zero)")]
+    ImaginaryAxisZero {
+        /// Which element.
+        element: String,
+        /// The zero, as text.
+        zero: String,
+    },
     /// A transfer function's denominator is zero or has a zero leading coefficient.
     #[error("{element}: denominator is degenerate ({why})")]
     Degenerate {

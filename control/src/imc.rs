@@ -43,3 +43,147 @@ pub(crate) fn check_positive(name: &'static str, value: f64) -> Result<(), Desig
     }
     Ok(())
 }
+
+use crate::statespace::StateSpace;
+use crate::tf::{cascade_from_roots, poly_mul, TransferFunction};
+use num_complex::Complex64;
+
+/// A stable model split into its invertible and non-invertible parts, with its IMC
+/// controller (Brosilow & Joseph 2002, as the thesis uses it in §4.1.1).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImcDesign {
+    /// The model G = G⁻·G⁺.
+    pub model: TransferFunction,
+    /// G⁻: minimum phase, no dead time; its inverse is stable.
+    pub invertible: TransferFunction,
+    /// G⁺ = e^{-θs}·Π (s − z)/(−s − z) over right-half-plane zeros z: all-pass, G⁺(0) = 1.
+    pub non_invertible: TransferFunction,
+    /// q = 1/(λ s + 1)^n.
+    pub filter: TransferFunction,
+    /// λ.
+    pub lambda: f64,
+    /// n.
+    pub order: u32,
+    /// c = (G⁻)⁻¹·q, proper because n ≥ the relative degree of G⁻.
+    pub controller: TransferFunction,
+}
+
+fn describe(z: Complex64) -> String {
+    if z.im == 0.0 {
+        format!("{}", z.re)
+    } else {
+        format!(
+            "{} {} {}j",
+            z.re,
+            if z.im < 0.0 { "-" } else { "+" },
+            z.im.abs()
+        )
+    }
+}
+
+fn on_axis_tolerance(z: Complex64) -> f64 {
+    1e-9 * z.norm().max(1.0)
+}
+
+/// Splits `model` into G⁻ and G⁺ (see [`ImcDesign`]). Errors name `element` and the pole or
+/// zero that makes the model unsuitable: an unstable or marginally stable pole, or a zero on
+/// the imaginary axis (including s = 0, a zero steady-state gain).
+pub fn factor(
+    model: &TransferFunction,
+    element: &str,
+) -> Result<(TransferFunction, TransferFunction), DesignError> {
+    for p in model.poles() {
+        if p.re >= -on_axis_tolerance(p) {
+            return Err(DesignError::UnstablePole {
+                element: element.into(),
+                pole: describe(p),
+            });
+        }
+    }
+    let lead = model.num[0];
+    let mut minimum_phase = vec![lead];
+    let mut rhp = vec![1.0];
+    let mut mirror = vec![1.0];
+    for f in crate::roots::factors(&model.zeros()) {
+        let r = f.roots()[0];
+        if r.re.abs() <= on_axis_tolerance(r) {
+            return Err(DesignError::ImaginaryAxisZero {
+                element: element.into(),
+                zero: describe(r),
+            });
+        }
+        let c = f.coefficients();
+        if r.re > 0.0 {
+            rhp = poly_mul(&rhp, &c);
+            // The factor of p(−s), made monic: s − r → −(s + r); s² + a1 s + a0 → s² − a1 s + a0.
+            let flipped: Vec<f64> = match f.degree() {
+                1 => vec![1.0, -c[1]],
+                _ => vec![1.0, -c[1], c[2]],
+            };
+            mirror = poly_mul(&mirror, &flipped);
+            if f.degree() == 1 {
+                minimum_phase = minimum_phase.iter().map(|x| -x).collect();
+            }
+        } else {
+            minimum_phase = poly_mul(&minimum_phase, &c);
+        }
+    }
+    let invertible =
+        TransferFunction::new(element, &poly_mul(&minimum_phase, &mirror), &model.den, 0.0)?;
+    let sign = if (rhp.len() - 1) % 2 == 1 { -1.0 } else { 1.0 };
+    let rhp_signed: Vec<f64> = rhp.iter().map(|x| sign * x).collect();
+    let non_invertible = TransferFunction::new(element, &rhp_signed, &mirror, model.delay)?;
+    Ok((invertible, non_invertible))
+}
+
+/// IMC design for a stable SISO model: c = (G⁻)⁻¹/(λ s + 1)^n with n the relative degree of
+/// G⁻ unless `order` asks for more.
+pub fn design(
+    model: &TransferFunction,
+    element: &str,
+    lambda: f64,
+    order: Option<u32>,
+) -> Result<ImcDesign, DesignError> {
+    check_positive("lambda", lambda)?;
+    let (invertible, non_invertible) = factor(model, element)?;
+    let needed = invertible.relative_degree() as u32;
+    let n = order.unwrap_or(needed);
+    if n < needed {
+        return Err(DesignError::Parameter {
+            name: "order",
+            value: n as f64,
+            expected: "a filter order at least the relative degree of the invertible part",
+        });
+    }
+    let filter = TransferFunction::lowpass(lambda, n)?;
+    let controller = TransferFunction::new(
+        element,
+        &invertible.den,
+        &poly_mul(&invertible.num, &filter.den),
+        0.0,
+    )?;
+    Ok(ImcDesign {
+        model: model.clone(),
+        invertible,
+        non_invertible,
+        filter,
+        lambda,
+        order: n,
+        controller,
+    })
+}
+
+impl ImcDesign {
+    /// The controller c as a cascade of sections, with the filter poles −1/λ placed exactly
+    /// (not recomputed from the expanded polynomial, where an n-fold root is ill-conditioned).
+    pub fn controller_cascade(&self) -> Vec<StateSpace> {
+        let mut poles = self.invertible.zeros();
+        poles.extend(std::iter::repeat_n(
+            Complex64::new(-1.0 / self.lambda, 0.0),
+            self.order as usize,
+        ));
+        let gain =
+            self.invertible.den[0] / (self.invertible.num[0] * self.lambda.powi(self.order as i32));
+        cascade_from_roots(gain, &self.invertible.poles(), &poles)
+    }
+}

@@ -16,6 +16,7 @@ pub mod history;
 pub mod imc;
 pub mod network;
 pub mod propagate;
+pub mod roots;
 pub mod statespace;
 pub mod tf;
 

@@ -70,6 +70,38 @@ impl StateSpace {
         &self.c * x + &self.d * u
     }
 
+    /// Frequency response C (sI − A)⁻¹ B + D of input `input` to output `output`, by a complex
+    /// linear solve; `None` if s is an eigenvalue of A.
+    pub fn frequency_response(
+        &self,
+        s: num_complex::Complex64,
+        input: usize,
+        output: usize,
+    ) -> Option<num_complex::Complex64> {
+        use num_complex::Complex64;
+        let n = self.states();
+        let d = Complex64::new(self.d[(output, input)], 0.0);
+        if n == 0 {
+            return Some(d);
+        }
+        let m = DMatrix::<Complex64>::from_fn(n, n, |i, j| {
+            let a = Complex64::new(-self.a[(i, j)], 0.0);
+            if i == j {
+                a + s
+            } else {
+                a
+            }
+        });
+        let b = DVector::<Complex64>::from_fn(n, |i, _| Complex64::new(self.b[(i, input)], 0.0));
+        let x = m.lu().solve(&b)?;
+        Some(
+            (0..n)
+                .map(|j| x[j] * self.c[(output, j)])
+                .sum::<Complex64>()
+                + d,
+        )
+    }
+
     /// Exact zero-order-hold discretization over `dt`: x⁺ = Φ x + Γ u for u constant on the
     /// interval, from the exponential of the augmented matrix [[A, B], [0, 0]]·dt.
     pub fn zoh(&self, dt: f64) -> (DMatrix<f64>, DMatrix<f64>) {
@@ -97,24 +129,8 @@ pub(crate) mod tests {
     use super::*;
     use num_complex::Complex64;
 
-    /// C (sI − A)⁻¹ B + D of a SISO system, by a complex linear solve.
     pub(crate) fn frequency_response(sys: &StateSpace, s: Complex64) -> Complex64 {
-        let n = sys.states();
-        let d = Complex64::new(sys.d[(0, 0)], 0.0);
-        if n == 0 {
-            return d;
-        }
-        let m = DMatrix::<Complex64>::from_fn(n, n, |i, j| {
-            let a = Complex64::new(-sys.a[(i, j)], 0.0);
-            if i == j {
-                a + s
-            } else {
-                a
-            }
-        });
-        let b = DVector::<Complex64>::from_fn(n, |i, _| Complex64::new(sys.b[(i, 0)], 0.0));
-        let x = m.lu().solve(&b).expect("s is not an eigenvalue");
-        (0..n).map(|j| x[j] * sys.c[(0, j)]).sum::<Complex64>() + d
+        sys.frequency_response(s, 0, 0).expect("s is not a pole")
     }
 
     #[test]

@@ -145,6 +145,99 @@ impl TransferFunction {
     }
 }
 
+impl TransferFunction {
+    /// Zeros (roots of the numerator).
+    pub fn zeros(&self) -> Vec<Complex64> {
+        crate::roots::roots(&self.num)
+    }
+
+    /// Poles (roots of the denominator).
+    pub fn poles(&self) -> Vec<Complex64> {
+        crate::roots::roots(&self.den)
+    }
+
+    /// Steady-state gain num(0)/den(0) (infinite for a pole at s = 0).
+    pub fn dc_gain(&self) -> f64 {
+        self.num[self.num.len() - 1] / self.den[self.den.len() - 1]
+    }
+
+    /// A well-conditioned realization: a chain of first- and second-order sections (each a
+    /// real pole or pole pair with the zeros it can take), in series, the gain in the first.
+    /// Apply the blocks in order; the dead time is not part of it.
+    pub fn cascade(&self) -> Vec<StateSpace> {
+        cascade_from_roots(self.num[0] / self.den[0], &self.zeros(), &self.poles())
+    }
+
+    /// The reciprocal den/num (delay dropped), if it is proper.
+    pub fn inverse(&self, element: &str) -> Result<Self, DesignError> {
+        Self::new(element, &self.den, &self.num, 0.0)
+    }
+}
+
+/// The cascade realization of gain·Π(s − zᵢ)/Π(s − pⱼ) (see [`TransferFunction::cascade`]);
+/// use it directly when the roots are known exactly (filters), since roots recomputed from a
+/// polynomial with repeated roots are perturbed. Needs at least as many poles as zeros.
+pub fn cascade_from_roots(gain: f64, zeros: &[Complex64], poles: &[Complex64]) -> Vec<StateSpace> {
+    use crate::roots::factors;
+    let mut zeros = factors(zeros);
+    let poles = factors(poles);
+    // Denominator sections: complex pairs first, then real poles.
+    let mut sections: Vec<(Vec<f64>, Vec<f64>)> = poles
+        .iter()
+        .filter(|f| f.degree() == 2)
+        .chain(poles.iter().filter(|f| f.degree() == 1))
+        .map(|f| (vec![1.0], f.coefficients()))
+        .collect();
+    // Complex zero pairs go into second-order sections; merge two first-order ones if needed.
+    while let Some(pos) = zeros.iter().position(|z| z.degree() == 2) {
+        let z = zeros.remove(pos);
+        let slot = match sections
+            .iter()
+            .position(|(n, d)| d.len() == 3 && n.len() == 1)
+        {
+            Some(i) => i,
+            None => {
+                let firsts: Vec<usize> = sections
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, (n, d))| d.len() == 2 && n.len() == 1)
+                    .map(|(i, _)| i)
+                    .take(2)
+                    .collect();
+                let (a, b) = (firsts[0], firsts[1]);
+                let merged = poly_mul(&sections[a].1, &sections[b].1);
+                sections.remove(b);
+                sections[a].1 = merged;
+                a
+            }
+        };
+        sections[slot].0 = z.coefficients();
+    }
+    for z in zeros {
+        let slot = sections
+            .iter()
+            .position(|(n, d)| n.len() < d.len())
+            .expect("a proper transfer function has room for every zero");
+        sections[slot].0 = poly_mul(&sections[slot].0, &z.coefficients());
+    }
+    if sections.is_empty() {
+        return vec![StateSpace::gain(gain)];
+    }
+    sections
+        .into_iter()
+        .enumerate()
+        .map(|(i, (num, den))| {
+            let k = if i == 0 { gain } else { 1.0 };
+            TransferFunction {
+                num: num.iter().map(|c| c * k).collect(),
+                den,
+                delay: 0.0,
+            }
+            .realize()
+        })
+        .collect()
+}
+
 /// A first-order section (b1 s + b0)/(a1 s + a0) with a1 ≠ 0: a lag, a lead-lag or an
 /// inverse of a lag combined with a filter pole. High-order filters are chains of these.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -1,0 +1,137 @@
+//! Polynomial roots and their factorization into real first- and second-order factors.
+
+use nalgebra::DMatrix;
+use num_complex::Complex64;
+
+/// Roots of `p` (highest power first) as eigenvalues of its companion matrix. Roots at zero
+/// are split off exactly first; complex roots come in conjugate pairs with equal magnitude
+/// parts so that factors rebuilt from them are exactly real.
+pub fn roots(p: &[f64]) -> Vec<Complex64> {
+    let first = p.iter().position(|c| *c != 0.0).unwrap_or(p.len());
+    let mut p = p[first..].to_vec();
+    let mut out = Vec::new();
+    while p.len() > 1 && p[p.len() - 1] == 0.0 {
+        p.pop();
+        out.push(Complex64::new(0.0, 0.0));
+    }
+    let n = p.len().saturating_sub(1);
+    if n == 0 {
+        return out;
+    }
+    let mut companion = DMatrix::<f64>::zeros(n, n);
+    for j in 0..n {
+        companion[(0, j)] = -p[j + 1] / p[0];
+    }
+    for i in 1..n {
+        companion[(i, i - 1)] = 1.0;
+    }
+    let eig = companion.complex_eigenvalues();
+    let mut found: Vec<Complex64> = eig.iter().copied().collect();
+    found.sort_by(|a, b| a.re.total_cmp(&b.re).then(a.im.total_cmp(&b.im)));
+    // Pair conjugates exactly: an eigenvalue with a tiny imaginary part is real.
+    let scale = p.iter().fold(0.0f64, |m, c| m.max(c.abs())) / p[0].abs();
+    for r in &mut found {
+        if r.im.abs() <= 1e-12 * scale.max(1.0) {
+            r.im = 0.0;
+        }
+    }
+    out.extend(found);
+    out
+}
+
+/// A real factor of a polynomial: (s − r) or (s² − 2 Re(r) s + |r|²).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Factor {
+    /// s − root.
+    Real(f64),
+    /// s² + a1 s + a0 from a complex pair.
+    Quadratic {
+        /// s coefficient (−2 Re r).
+        a1: f64,
+        /// constant (|r|²).
+        a0: f64,
+    },
+}
+
+impl Factor {
+    /// Coefficients, highest power first.
+    pub fn coefficients(&self) -> Vec<f64> {
+        match self {
+            Factor::Real(r) => vec![1.0, -r],
+            Factor::Quadratic { a1, a0 } => vec![1.0, *a1, *a0],
+        }
+    }
+
+    /// Degree (1 or 2).
+    pub fn degree(&self) -> usize {
+        match self {
+            Factor::Real(_) => 1,
+            Factor::Quadratic { .. } => 2,
+        }
+    }
+
+    /// The root(s) of the factor.
+    pub fn roots(&self) -> Vec<Complex64> {
+        match self {
+            Factor::Real(r) => vec![Complex64::new(*r, 0.0)],
+            Factor::Quadratic { a1, a0 } => {
+                let re = -a1 / 2.0;
+                let im = (a0 - re * re).max(0.0).sqrt();
+                vec![Complex64::new(re, im), Complex64::new(re, -im)]
+            }
+        }
+    }
+}
+
+/// Monic real factors of the roots (conjugate pairs merged into quadratics).
+pub fn factors(roots: &[Complex64]) -> Vec<Factor> {
+    let mut out = Vec::new();
+    let mut used = vec![false; roots.len()];
+    for i in 0..roots.len() {
+        if used[i] {
+            continue;
+        }
+        used[i] = true;
+        let r = roots[i];
+        if r.im == 0.0 {
+            out.push(Factor::Real(r.re));
+            continue;
+        }
+        let partner = (0..roots.len()).filter(|&j| !used[j]).min_by(|&a, &b| {
+            (roots[a] - r.conj())
+                .norm()
+                .total_cmp(&(roots[b] - r.conj()).norm())
+        });
+        if let Some(j) = partner {
+            used[j] = true;
+        }
+        out.push(Factor::Quadratic {
+            a1: -2.0 * r.re,
+            a0: r.norm_sqr(),
+        });
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn roots_of_known_polynomials() {
+        // (s + 1)(s + 2)(s² + 2s + 5) = s⁴ + 5s³ + 13s² + 19s + 10, roots −1, −2, −1 ± 2j.
+        let r = roots(&[1.0, 5.0, 13.0, 19.0, 10.0]);
+        assert_eq!(r.len(), 4);
+        let f = factors(&r);
+        let mut product = vec![1.0];
+        for x in &f {
+            product = crate::tf::poly_mul(&product, &x.coefficients());
+        }
+        for (a, b) in product.iter().zip([1.0, 5.0, 13.0, 19.0, 10.0]) {
+            assert!((a - b).abs() < 1e-12, "{product:?}");
+        }
+        assert_eq!(f.iter().filter(|x| x.degree() == 2).count(), 1);
+        assert_eq!(roots(&[2.0, 0.0, 0.0]), vec![Complex64::new(0.0, 0.0); 2]);
+        assert!(roots(&[3.0]).is_empty());
+    }
+}
