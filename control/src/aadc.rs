@@ -22,15 +22,17 @@
 //! thesis builds both its AADC (Q of order 1) and its MAADC (order 6) on Fig. 4.2.3, so the
 //! two variants differ only in `q_order`.
 //!
-//! All blocks form one [`Network`]: inputs r, y (held) and the delayed u_c, u (from one
-//! [`HeldHistory`] with dead time θ); outputs u_c, D̂ and u.
+//! All blocks form one [`Network`] (built by the general SISO composition of [`crate::siso`]):
+//! inputs r, y (held) and the delayed u_c, u (from one [`HeldHistory`] with dead time θ);
+//! outputs u_c, D̂ and u.
 
 use crate::error::DesignError;
 use crate::held::HeldSystem;
 use crate::history::HeldHistory;
-use crate::imc::{check_gain, check_positive, fopdt_controller};
-use crate::network::{Network, NetworkBuilder};
-use crate::tf::FirstOrder;
+use crate::imc::{check_gain, check_positive};
+use crate::network::Network;
+use crate::siso::SisoMaadcDesign;
+use crate::tf::TransferFunction;
 use serde::{Deserialize, Serialize};
 
 /// Highest filter order accepted for Q (order 6 is the thesis's NR-MDOB).
@@ -97,37 +99,23 @@ impl FopdtMaadcDesign {
         Ok(())
     }
 
+    /// The same design for the general SISO composition of [`crate::siso`].
+    pub fn siso(&self) -> Result<SisoMaadcDesign, DesignError> {
+        self.check()?;
+        Ok(SisoMaadcDesign {
+            model: TransferFunction::fopdt(self.gain, self.time_constant, self.delay)?,
+            lambda: self.lambda,
+            imc_order: None,
+            dob: self.dob,
+            q_tau: self.q_tau,
+            q_order: self.q_order,
+            feedback_from_model: self.feedback_from_model,
+        })
+    }
+
     /// The controller network: inputs [r, y, u_c(t−θ), u(t−θ)], outputs [u_c, D̂, u].
     pub fn network(&self) -> Result<Network, DesignError> {
-        self.check()?;
-        let mut net = NetworkBuilder::new(4);
-        let (r, y, uc_delayed, u_delayed) =
-            (net.input(0), net.input(1), net.input(2), net.input(3));
-        let model = FirstOrder::lag(self.gain, self.time_constant).realize();
-        let y_model = net.block(&model, uc_delayed);
-        let feedback = if self.dob && self.feedback_from_model {
-            y_model.clone()
-        } else {
-            y
-        };
-        let c = fopdt_controller(self.gain, self.time_constant, self.lambda)?.realize();
-        let u_c = net.block(&c, r - feedback + y_model);
-        let lag = FirstOrder::lag(1.0, self.q_tau).realize();
-        let inverse =
-            FirstOrder::lead_lag(1.0 / self.gain, self.time_constant, self.q_tau).realize();
-        let n = self.q_order as usize;
-        let q_inv_y = net.chain(
-            std::iter::once(&inverse).chain(std::iter::repeat_n(&lag, n - 1)),
-            net.input(1),
-        );
-        let q_u = net.chain(std::iter::repeat_n(&lag, n), u_delayed);
-        let d_hat = q_inv_y - q_u;
-        let u = if self.dob {
-            u_c.clone() - d_hat.clone()
-        } else {
-            u_c.clone()
-        };
-        Ok(net.build(&[u_c, d_hat, u]))
+        self.siso()?.network()
     }
 }
 

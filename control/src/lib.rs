@@ -17,6 +17,7 @@ pub mod imc;
 pub mod network;
 pub mod propagate;
 pub mod roots;
+pub mod siso;
 pub mod statespace;
 pub mod tf;
 

@@ -1,0 +1,180 @@
+//! IMC, DOB and their AADC/MAADC composition for any stable SISO model with dead time
+//! (Dasgupta chapters 3-4, generalizing [`crate::aadc`]'s FOPDT case).
+//!
+//! With the model G = G⁻·G⁺ ([`crate::imc::factor`]; G⁺ holds the dead time and an all-pass
+//! factor for right-half-plane zeros):
+//!
+//! * IMC: c = (G⁻)⁻¹·q in unity-feedback form C = c/(1 − c·G), with an explicit internal
+//!   model G driven by C's own output u_c;
+//! * DOB: D̂ = Q·(G⁻)⁻¹·y − Q·G⁺·u, Q = 1/(τ s + 1)^n. For a delay-free minimum-phase model
+//!   this is the conventional DOB of §3.2.2 (Q·G_n⁻¹·y − Q·u); for G = g·e^{-θs} it is the
+//!   modified DOB of §4.1.1 (Q·g⁻¹·y − Q·e^{-θs}·u). Q·(G⁻)⁻¹ must be proper, so n is at
+//!   least the relative degree of G⁻;
+//! * u = u_c − D̂, with C's feedback taken from the measurement (Fig. 4.2.1A/4.2.2) or from
+//!   the nominal model (the noise-reduction form of Fig. 4.2.1B/4.2.3; see [`crate::aadc`]
+//!   for why that reading).
+//!
+//! Network inputs: [r, y, u_c(t−θ), u(t−θ)]; outputs [u_c, D̂, u]. The rational parts are
+//! realized as cascades of first- and second-order sections.
+
+use crate::error::DesignError;
+use crate::held::HeldSystem;
+use crate::history::HeldHistory;
+use crate::imc::{check_positive, design, ImcDesign};
+use crate::network::{Network, NetworkBuilder};
+use crate::tf::{cascade_from_roots, TransferFunction};
+use num_complex::Complex64;
+use serde::{Deserialize, Serialize};
+
+/// Design of a SISO IMC + DOB controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SisoMaadcDesign {
+    /// The plant model (rational part and dead time).
+    pub model: TransferFunction,
+    /// IMC filter time constant λ.
+    pub lambda: f64,
+    /// IMC filter order (default: the relative degree of G⁻).
+    pub imc_order: Option<u32>,
+    /// Whether D̂ is subtracted from the plant input.
+    pub dob: bool,
+    /// DOB filter time constant τ.
+    pub q_tau: f64,
+    /// DOB filter order n.
+    pub q_order: u32,
+    /// With the DOB on: C's feedback is the nominal model's output (Fig. 4.2.3).
+    pub feedback_from_model: bool,
+}
+
+impl SisoMaadcDesign {
+    /// The IMC part of the design.
+    pub fn imc(&self) -> Result<ImcDesign, DesignError> {
+        design(&self.model, "model", self.lambda, self.imc_order)
+    }
+
+    /// The controller network: inputs [r, y, u_c(t−θ), u(t−θ)], outputs [u_c, D̂, u].
+    pub fn network(&self) -> Result<Network, DesignError> {
+        check_positive("q_tau", self.q_tau)?;
+        let imc = self.imc()?;
+        let g_minus = &imc.invertible;
+        if (self.q_order as usize) < g_minus.relative_degree()
+            || self.q_order > crate::aadc::MAX_Q_ORDER
+        {
+            return Err(DesignError::Parameter {
+                name: "q_order",
+                value: self.q_order as f64,
+                expected: "at least the relative degree of the model's invertible part (Q·G⁻⁻¹ proper) and at most 12",
+            });
+        }
+        let n = self.q_order as usize;
+        let q_pole = Complex64::new(-1.0 / self.q_tau, 0.0);
+        let mut net = NetworkBuilder::new(4);
+        let (r, y, uc_delayed, u_delayed) =
+            (net.input(0), net.input(1), net.input(2), net.input(3));
+        let rational = TransferFunction {
+            delay: 0.0,
+            ..self.model.clone()
+        };
+        let y_model = net.chain(&rational.cascade(), uc_delayed);
+        let feedback = if self.dob && self.feedback_from_model {
+            y_model.clone()
+        } else {
+            y.clone()
+        };
+        let u_c = net.chain(&imc.controller_cascade(), r - feedback + y_model);
+        // Q·(G⁻)⁻¹ with the filter poles placed exactly.
+        let mut poles = g_minus.zeros();
+        poles.extend(std::iter::repeat_n(q_pole, n));
+        let gain = g_minus.den[0] / (g_minus.num[0] * self.q_tau.powi(n as i32));
+        let q_inv_y = net.chain(&cascade_from_roots(gain, &g_minus.poles(), &poles), y);
+        // Q·G⁺ (rational all-pass part; the dead time is in the delayed input).
+        let g_plus = &imc.non_invertible;
+        let mut poles = g_plus.poles();
+        poles.extend(std::iter::repeat_n(q_pole, n));
+        let gain = g_plus.num[0] / (g_plus.den[0] * self.q_tau.powi(n as i32));
+        let q_u = net.chain(
+            &cascade_from_roots(gain, &g_plus.zeros(), &poles),
+            u_delayed,
+        );
+        let d_hat = q_inv_y - q_u;
+        let u = if self.dob {
+            u_c.clone() - d_hat.clone()
+        } else {
+            u_c.clone()
+        };
+        Ok(net.build(&[u_c, d_hat, u]))
+    }
+}
+
+/// Controller outputs at one instant.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Outputs {
+    /// Plant input u = u_c − D̂ (u_c when the DOB is off).
+    pub u: f64,
+    /// IMC output.
+    pub u_c: f64,
+    /// Disturbance estimate.
+    pub d_hat: f64,
+}
+
+/// A running SISO IMC + DOB controller.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SisoMaadc {
+    design: SisoMaadcDesign,
+    system: HeldSystem,
+}
+
+impl SisoMaadc {
+    /// A controller at rest (all states and past inputs zero).
+    pub fn new(design: SisoMaadcDesign) -> Result<Self, DesignError> {
+        let network = design.network()?;
+        let history = HeldHistory::new(design.model.delay, vec![0.0, 0.0])?;
+        Ok(Self {
+            design,
+            system: HeldSystem::new(network, 2, history),
+        })
+    }
+
+    /// The design in force.
+    pub fn design(&self) -> &SisoMaadcDesign {
+        &self.design
+    }
+
+    /// Outputs at instant `t` for setpoint `r` and measurement `y`.
+    pub fn outputs(&self, t: f64, r: f64, y: f64) -> Outputs {
+        let z = self.system.outputs(t, &[r, y]);
+        Outputs {
+            u_c: z[0],
+            d_hat: z[1],
+            u: z[2],
+        }
+    }
+
+    /// Advances from `t` to `t + h` with `r` and `y` held.
+    pub fn step(&mut self, t: f64, h: f64, r: f64, y: f64) {
+        let out = self.outputs(t, r, y);
+        self.system.step(t, h, &[r, y], &[out.u_c, out.u]);
+    }
+
+    /// Applies a retuned design of the same structure (λ, τ, the DOB switch) keeping the state.
+    pub fn retune(&mut self, design: SisoMaadcDesign) -> Result<(), DesignError> {
+        let same_structure = design.model == self.design.model
+            && design.q_order == self.design.q_order
+            && design.imc_order == self.design.imc_order
+            && design.feedback_from_model == self.design.feedback_from_model;
+        if !same_structure {
+            return Err(DesignError::Parameter {
+                name: "q_order",
+                value: design.q_order as f64,
+                expected: "only λ, q_tau and the DOB switch can change while running",
+            });
+        }
+        if !self.system.retune(design.network()?) {
+            return Err(DesignError::Degenerate {
+                element: "SISO MAADC".into(),
+                why: "retuned network has another structure",
+            });
+        }
+        self.design = design;
+        Ok(())
+    }
+}

@@ -1,0 +1,96 @@
+//! The general SISO IMC + DOB composition in closed loop with exact plants.
+
+use quell_control::held::HeldSystem;
+use quell_control::history::HeldHistory;
+use quell_control::network::NetworkBuilder;
+use quell_control::siso::{SisoMaadc, SisoMaadcDesign};
+use quell_control::tf::{poly_mul, TransferFunction};
+
+fn plant(model: &TransferFunction) -> HeldSystem {
+    let mut net = NetworkBuilder::new(1);
+    let input = net.input(0);
+    let rational = TransferFunction {
+        delay: 0.0,
+        ..model.clone()
+    };
+    let y = net.chain(&rational.cascade(), input);
+    HeldSystem::new(
+        net.build(&[y]),
+        0,
+        HeldHistory::new(model.delay, vec![0.0]).unwrap(),
+    )
+}
+
+/// Runs r = 1 with input disturbance `d` from t = 0; returns (y, D̂) at the end.
+fn run(design: &SisoMaadcDesign, d: f64, h: f64, stop: f64) -> (f64, f64) {
+    let mut c = SisoMaadc::new(design.clone()).unwrap();
+    let mut p = plant(&design.model);
+    let mut last = (0.0, 0.0);
+    for i in 0..=(stop / h).round() as usize {
+        let t = i as f64 * h;
+        let y = p.outputs(t, &[])[0];
+        let out = c.outputs(t, 1.0, y);
+        last = (y, out.d_hat);
+        assert!(y.is_finite() && y.abs() < 1e3, "unstable at t = {t}");
+        c.step(t, h, 1.0, y);
+        p.step(t, h, &[], &[out.u + d]);
+    }
+    last
+}
+
+fn test_problem_b() -> TransferFunction {
+    // §4.4: (2s + 1) e^{-s}/(s + 1)², IMC λ = 0.025, DOB τ = 0.02.
+    TransferFunction::new("G", &[2.0, 1.0], &[1.0, 2.0, 1.0], 1.0).unwrap()
+}
+
+#[test]
+fn test_problem_b_mdob_estimates_the_disturbance_and_tracks() {
+    for (q_order, from_model) in [(1, false), (6, true)] {
+        let design = SisoMaadcDesign {
+            model: test_problem_b(),
+            lambda: 0.025,
+            imc_order: None,
+            dob: true,
+            q_tau: 0.02,
+            q_order,
+            feedback_from_model: from_model,
+        };
+        let (y, d_hat) = run(&design, 0.5, 0.002, 60.0);
+        assert!((d_hat - 0.5).abs() < 1e-8, "order {q_order}: D̂ = {d_hat}");
+        assert!((y - 1.0).abs() < 1e-8, "order {q_order}: y = {y}");
+    }
+}
+
+#[test]
+fn a_non_minimum_phase_model_is_controlled_through_its_all_pass_factor() {
+    // (−s + 1) e^{-0.3 s}/((s + 1)(2 s + 1)): the DOB compares with Q·G⁺·u, G⁺ all-pass.
+    let model =
+        TransferFunction::new("G", &[-1.0, 1.0], &poly_mul(&[1.0, 1.0], &[2.0, 1.0]), 0.3).unwrap();
+    let design = SisoMaadcDesign {
+        model,
+        lambda: 0.5,
+        imc_order: None,
+        dob: true,
+        q_tau: 0.3,
+        q_order: 2,
+        feedback_from_model: false,
+    };
+    let (y, d_hat) = run(&design, -0.2, 0.005, 80.0);
+    assert!((d_hat + 0.2).abs() < 1e-8, "D̂ = {d_hat}");
+    assert!((y - 1.0).abs() < 1e-8, "y = {y}");
+}
+
+#[test]
+fn a_filter_too_low_for_the_inverse_is_refused() {
+    let design = SisoMaadcDesign {
+        model: TransferFunction::new("G", &[1.0], &[1.0, 3.0, 2.0], 0.0).unwrap(),
+        lambda: 0.1,
+        imc_order: None,
+        dob: true,
+        q_tau: 0.1,
+        q_order: 1,
+        feedback_from_model: false,
+    };
+    let e = SisoMaadc::new(design).unwrap_err();
+    assert!(e.to_string().contains("q_order"), "{e}");
+}
