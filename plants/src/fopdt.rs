@@ -112,21 +112,23 @@ pub struct FopdtPlantFmu {
 }
 
 impl Model for FopdtPlantFmu {
-    fn info() -> ModelInfo {
+    type Config = ();
+
+    fn info(_: &()) -> ModelInfo {
         ModelInfo {
-            name: "FopdtPlant",
-            identifier: "quell_fopdt_plant",
-            description: "First-order plus dead time plant K e^(-theta s)/(T s + 1) with disturbance and noise inputs",
-            thesis_section: "Dasgupta §4.3 (conical tank, G(s) = 12.6 e^(-2.05 s)/(53.6 s + 1))",
+            name: "FopdtPlant".into(),
+            identifier: "quell_fopdt_plant".into(),
+            description: "First-order plus dead time plant K e^(-theta s)/(T s + 1) with disturbance and noise inputs".into(),
+            thesis_section: "Dasgupta §4.3 (conical tank, G(s) = 12.6 e^(-2.05 s)/(53.6 s + 1))".into(),
             documentation: "<p>y_process = G(u + d1); y = y_process + d2; y_measured = y + n. \
                 Exact integration for inputs held over each communication step; the dead time is \
                 exact for any (variable) step size. Off-nominal runs set <code>T</code> (e.g. \
-                &plusmn;10% for the thesis's Fig. 4.3.3).</p>",
+                &plusmn;10% for the thesis's Fig. 4.3.3).</p>".into(),
             default_experiment: (0.0, 450.0, 0.001),
         }
     }
 
-    fn variables() -> Vec<Variable> {
+    fn variables(_: &()) -> Vec<Variable> {
         vec![
             Variable::real_input("u", vr::U, 0.0, "Plant input (manipulated variable)"),
             Variable::real_input(
@@ -163,7 +165,7 @@ impl Model for FopdtPlantFmu {
         ]
     }
 
-    fn new(values: &Values) -> Result<Self, String> {
+    fn new(_: &(), values: &Values) -> Result<Self, String> {
         Fopdt::new(
             values.real(vr::K),
             values.real(vr::T),

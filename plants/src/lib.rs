@@ -3,5 +3,7 @@
 #![warn(missing_docs)]
 
 pub mod fopdt;
+pub mod spec;
 
 pub use fopdt::{Fopdt, FopdtPlantFmu};
+pub use spec::{PlantSpec, SisoSpecPlant};

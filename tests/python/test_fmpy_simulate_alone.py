@@ -18,14 +18,16 @@ def input_table():
     return table
 
 
-@pytest.mark.parametrize("params", [
-    {"q_order": 1, "feedback_from_model": False},
-    {"q_order": 6, "theta": 0.73, "q_tau": 0.03},
-    {"dob_enabled": False, "lambda": 0.5},
-], ids=["aadc", "maadc", "imc"])
-def test_controller_alone_matches_fmpy(tmp_path, params):
+@pytest.mark.parametrize("name, params", [
+    ("FopdtImcMdob.fmu", {"q_order": 1, "feedback_from_model": False}),
+    ("FopdtImcMdob.fmu", {"q_order": 6, "theta": 0.73, "q_tau": 0.03}),
+    ("FopdtImcMdob.fmu", {"dob_enabled": False, "lambda": 0.5}),
+    ("TestProblemBMaadc.fmu", {}),
+    ("TestProblemBAadc.fmu", {"lambda": 0.05}),
+], ids=["aadc", "maadc", "imc", "spec-maadc", "spec-aadc"])
+def test_controller_alone_matches_fmpy(tmp_path, name, params):
     table = input_table()
-    fmu = FMU_DIR / "FopdtImcMdob.fmu"
+    fmu = FMU_DIR / name
     outputs = ["u", "d_hat", "u_c"]
     reference = simulate_fmu(str(fmu), stop_time=STOP, step_size=STEP, output_interval=STEP,
                              input=table, output=outputs, start_values=params)

@@ -11,7 +11,8 @@ from conftest import fmus, FMU_DIR
 
 def test_every_fmu_is_packaged():
     names = {p.name for p in fmus()}
-    assert {"FopdtImcMdob.fmu", "FopdtPlant.fmu"} <= names
+    assert {"FopdtImcMdob.fmu", "FopdtPlant.fmu", "ConicalTankMaadc.fmu", "TestProblemBAadc.fmu",
+            "TestProblemBMaadc.fmu", "TestProblemB.fmu"} <= names
 
 
 @pytest.mark.parametrize("fmu", fmus(), ids=lambda p: p.name)

@@ -52,15 +52,18 @@ fn the_description_is_the_declaration_and_is_valid() {
     assert!(plant().problems.is_empty());
     let mut packaged = c.description.clone();
     packaged.generation_date_and_time = None;
-    assert_eq!(packaged, model_description::<FopdtImcMdob>(None));
-    let names: Vec<&str> = c
+    assert_eq!(packaged, model_description::<FopdtImcMdob>(&(), None));
+    let names: Vec<String> = c
         .description
         .model_variables
         .variables
         .iter()
-        .map(|v| v.name.as_str())
+        .map(|v| v.name.clone())
         .collect();
-    let declared: Vec<&str> = FopdtImcMdob::variables().iter().map(|v| v.name).collect();
+    let declared: Vec<String> = FopdtImcMdob::variables(&())
+        .into_iter()
+        .map(|v| v.name)
+        .collect();
     assert_eq!(names, declared);
     let cs = c.description.co_simulation.as_ref().unwrap();
     assert!(
@@ -73,17 +76,17 @@ fn the_description_is_the_declaration_and_is_valid() {
 
 #[test]
 fn the_guid_is_derived_from_the_content() {
-    assert_eq!(guid::<FopdtImcMdob>(), guid::<FopdtImcMdob>());
-    assert_ne!(guid::<FopdtImcMdob>(), guid::<FopdtPlantFmu>());
-    assert_eq!(controller().description.guid, guid::<FopdtImcMdob>());
-    assert!(guid::<FopdtImcMdob>().starts_with('{') && guid::<FopdtImcMdob>().len() == 38);
+    assert_eq!(guid::<FopdtImcMdob>(&()), guid::<FopdtImcMdob>(&()));
+    assert_ne!(guid::<FopdtImcMdob>(&()), guid::<FopdtPlantFmu>(&()));
+    assert_eq!(controller().description.guid, guid::<FopdtImcMdob>(&()));
+    assert!(guid::<FopdtImcMdob>(&()).starts_with('{') && guid::<FopdtImcMdob>(&()).len() == 38);
 }
 
 #[test]
 fn documentation_names_the_thesis_section_and_every_variable() {
     let html = read_entry("FopdtImcMdob.fmu", "documentation/index.html");
     assert!(html.contains("§4.3"));
-    for v in FopdtImcMdob::variables() {
+    for v in FopdtImcMdob::variables(&()) {
         assert!(
             html.contains(&format!("<code>{}</code>", v.name)),
             "{}",

@@ -61,6 +61,9 @@ pub struct Case {
     /// Signal overrides or additions.
     #[serde(default)]
     pub signals: BTreeMap<String, Signal>,
+    /// Connections added for this case (e.g. which controller drives the plant).
+    #[serde(default)]
+    pub connections: Vec<[String; 2]>,
     /// Exchange order override.
     #[serde(default)]
     pub order: Option<Order>,
@@ -315,7 +318,8 @@ impl Scenario {
             let v = value_of(value).map_err(|e| MasterError::Value(format!("{name}: {e}")))?;
             master.parameter(name, v)?;
         }
-        for [from, to] in &self.connections {
+        let extra = case.map(|c| c.connections.as_slice()).unwrap_or_default();
+        for [from, to] in self.connections.iter().chain(extra) {
             master.connect(from, to)?;
         }
         for (to, signal) in signals {

@@ -54,12 +54,14 @@ fn design(values: &Values) -> FopdtMaadcDesign {
 }
 
 impl Model for FopdtImcMdob {
-    fn info() -> ModelInfo {
+    type Config = ();
+
+    fn info(_: &()) -> ModelInfo {
         ModelInfo {
-            name: "FopdtImcMdob",
-            identifier: "quell_fopdt_imc_mdob",
-            description: "IMC with modified disturbance observer (AADC / NR-MDOB MAADC) for first-order-plus-dead-time plants",
-            thesis_section: "Dasgupta, chapter 4: §4.1.1 (MDOB), §4.2 (NR-MDOB, MAADC, Fig. 4.2.3), §4.3 (conical tank)",
+            name: "FopdtImcMdob".into(),
+            identifier: "quell_fopdt_imc_mdob".into(),
+            description: "IMC with modified disturbance observer (AADC / NR-MDOB MAADC) for first-order-plus-dead-time plants".into(),
+            thesis_section: "Dasgupta, chapter 4: §4.1.1 (MDOB), §4.2 (NR-MDOB, MAADC, Fig. 4.2.3), §4.3 (conical tank)".into(),
             documentation: "<p>Controller for plants modelled as K&middot;e<sup>-&theta;s</sup>/(T s + 1). \
                 The IMC controller c = (T s + 1)/(K (&lambda; s + 1)) runs in unity-feedback form with \
                 an explicit internal model; the modified disturbance observer \
@@ -71,12 +73,12 @@ impl Model for FopdtImcMdob {
                 measurement noise enters only through the observer. Defaults are the §4.3 conical tank: \
                 G(s) = 12.6 e<sup>-2.05 s</sup>/(53.6 s + 1), &lambda; = &tau; = 0.02 s.</p>\
                 <p>Blocks are integrated exactly for inputs held over each communication step; the dead \
-                time acts on the held plant input and is exact for any step size.</p>",
+                time acts on the held plant input and is exact for any step size.</p>".into(),
             default_experiment: (0.0, 450.0, 0.001),
         }
     }
 
-    fn variables() -> Vec<Variable> {
+    fn variables(_: &()) -> Vec<Variable> {
         let d = FopdtMaadcDesign::conical_tank();
         vec![
             Variable::real_input("r", vr::R, 0.0, "Setpoint r"),
@@ -114,7 +116,7 @@ impl Model for FopdtImcMdob {
         ]
     }
 
-    fn new(values: &Values) -> Result<Self, String> {
+    fn new(_: &(), values: &Values) -> Result<Self, String> {
         FopdtMaadc::new(design(values))
             .map(|controller| Self { controller })
             .map_err(|e| e.to_string())

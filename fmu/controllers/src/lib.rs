@@ -4,5 +4,7 @@
 #![warn(missing_docs)]
 
 pub mod fopdt_imc_mdob;
+pub mod spec;
 
 pub use fopdt_imc_mdob::FopdtImcMdob;
+pub use spec::{ControllerSpec, SisoSpecController};

@@ -32,7 +32,7 @@ fn unit_definitions(vars: &[Variable]) -> Option<md::UnitDefinitions> {
     let mut used: Vec<&str> = vars
         .iter()
         .filter_map(|v| match &v.kind {
-            Kind::Real { unit, .. } => *unit,
+            Kind::Real { unit, .. } => unit.as_deref(),
             _ => None,
         })
         .collect();
@@ -81,7 +81,7 @@ fn scalar_variable(v: &Variable) -> md::ScalarVariable {
             nominal,
         } => {
             sv.real = Some(md::RealAttributes {
-                unit: unit.map(str::to_string),
+                unit: unit.clone(),
                 min: *min,
                 max: *max,
                 nominal: *nominal,
@@ -105,7 +105,7 @@ fn scalar_variable(v: &Variable) -> md::ScalarVariable {
         }
         Kind::String { start } => {
             sv.string = Some(md::StringAttributes {
-                start: start.map(str::to_string),
+                start: start.clone(),
                 ..Default::default()
             })
         }
@@ -154,22 +154,22 @@ fn model_structure(vars: &[Variable]) -> md::ModelStructure {
 }
 
 /// The description without GUID and generation date: the content the GUID is derived from.
-fn content<M: Model>() -> md::ModelDescription {
-    let info = M::info();
-    let vars = M::variables();
+fn content<M: Model>(config: &M::Config) -> md::ModelDescription {
+    let info = M::info(config);
+    let vars = M::variables(config);
     let (start, stop, step) = info.default_experiment;
     md::ModelDescription {
         fmi_version: "2.0".into(),
-        model_name: info.name.into(),
+        model_name: info.name.clone(),
         guid: String::new(),
-        description: Some(info.description.into()),
+        description: Some(info.description.clone()),
         author: Some("Quell".into()),
         version: Some(env!("CARGO_PKG_VERSION").into()),
         generation_tool: Some(GENERATION_TOOL.into()),
         variable_naming_convention: Some(md::NamingConvention::Flat),
         number_of_event_indicators: Some(0),
         co_simulation: Some(md::CoSimulation {
-            model_identifier: info.identifier.into(),
+            model_identifier: info.identifier.clone(),
             can_handle_variable_communication_step_size: true,
             can_get_and_set_fmu_state: true,
             can_serialize_fmu_state: true,
@@ -200,9 +200,9 @@ fn content<M: Model>() -> md::ModelDescription {
     }
 }
 
-/// The GUID of model `M`: a UUID v5 of its description's content, in braces.
-pub fn guid<M: Model>() -> String {
-    let text = md::write(&content::<M>());
+/// The GUID of model `M` with `config`: a UUID v5 of its description's content, in braces.
+pub fn guid<M: Model>(config: &M::Config) -> String {
+    let text = md::write(&content::<M>(config));
     format!(
         "{{{}}}",
         uuid::Uuid::new_v5(&GUID_NAMESPACE, text.as_bytes())
@@ -210,9 +210,12 @@ pub fn guid<M: Model>() -> String {
 }
 
 /// The complete model description of `M`; `generated_at` fills `generationDateAndTime`.
-pub fn model_description<M: Model>(generated_at: Option<String>) -> md::ModelDescription {
-    let mut d = content::<M>();
-    d.guid = guid::<M>();
+pub fn model_description<M: Model>(
+    config: &M::Config,
+    generated_at: Option<String>,
+) -> md::ModelDescription {
+    let mut d = content::<M>(config);
+    d.guid = guid::<M>(config);
     d.generation_date_and_time = generated_at;
     d
 }
@@ -225,44 +228,44 @@ fn escape(s: &str) -> String {
 }
 
 /// `documentation/index.html`: what the model is, its thesis section and its variables.
-pub fn documentation<M: Model>() -> String {
+pub fn documentation<M: Model>(config: &M::Config) -> String {
     let ModelInfo {
         name,
         description,
         thesis_section,
         documentation,
         ..
-    } = M::info();
+    } = M::info(config);
     let mut rows = String::new();
-    for v in M::variables() {
+    for v in M::variables(config) {
         let (ty, start, unit) = match &v.kind {
             Kind::Real { start, unit, .. } => (
                 "Real",
                 start.map(|s| s.to_string()).unwrap_or_default(),
-                unit.unwrap_or(""),
+                unit.clone().unwrap_or_default(),
             ),
             Kind::Integer { start, .. } => (
                 "Integer",
                 start.map(|s| s.to_string()).unwrap_or_default(),
-                "",
+                String::new(),
             ),
             Kind::Boolean { start } => (
                 "Boolean",
                 start.map(|s| s.to_string()).unwrap_or_default(),
-                "",
+                String::new(),
             ),
-            Kind::String { start } => ("String", start.unwrap_or("").to_string(), ""),
+            Kind::String { start } => ("String", start.clone().unwrap_or_default(), String::new()),
         };
         rows.push_str(&format!(
             "<tr><td><code>{}</code></td><td>{}</td><td>{:?}</td><td>{:?}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>\n",
-            escape(v.name),
+            escape(&v.name),
             v.vr,
             v.causality,
             v.variability,
             ty,
             escape(&start),
-            escape(unit),
-            escape(v.description)
+            escape(&unit),
+            escape(&v.description)
         ));
     }
     format!(
@@ -272,7 +275,7 @@ pub fn documentation<M: Model>() -> String {
          <th>Variability</th><th>Type</th><th>Start</th><th>Unit</th><th>Description</th></tr>\n{rows}</table>\n\
          <p>Generated by {GENERATION_TOOL}. FMI 2.0 Co-Simulation; variable communication step, \
          FMU state get/set and serialization supported.</p>\n</body></html>\n",
-        escape(description),
-        escape(thesis_section),
+        escape(&description),
+        escape(&thesis_section),
     )
 }

@@ -995,23 +995,25 @@ mod tests {
     struct Fragile;
 
     impl Model for Fragile {
-        fn info() -> ModelInfo {
+        type Config = ();
+
+        fn info(_: &()) -> ModelInfo {
             ModelInfo {
-                name: "Fragile",
-                identifier: "fragile",
-                description: "panics on demand",
-                thesis_section: "none",
-                documentation: "",
+                name: "Fragile".into(),
+                identifier: "fragile".into(),
+                description: "panics on demand".into(),
+                thesis_section: "none".into(),
+                documentation: String::new(),
                 default_experiment: (0.0, 1.0, 0.1),
             }
         }
-        fn variables() -> Vec<Variable> {
+        fn variables(_: &()) -> Vec<Variable> {
             vec![
                 Variable::real_input("x", 0, 0.0, "input"),
                 Variable::real_output("y", 1, "output"),
             ]
         }
-        fn new(_: &Values) -> Result<Self, String> {
+        fn new(_: &(), _: &Values) -> Result<Self, String> {
             Ok(Fragile)
         }
         fn calculate_outputs(&self, _: f64, values: &mut Values) {
@@ -1060,7 +1062,7 @@ mod tests {
             step_finished: None,
             component_environment: std::ptr::null_mut(),
         };
-        let guid = CString::new(crate::describe::guid::<Fragile>()).unwrap();
+        let guid = CString::new(crate::describe::guid::<Fragile>(&())).unwrap();
         let c = unsafe {
             instantiate::<Fragile>(
                 c"f".as_ptr(),

@@ -65,6 +65,7 @@ const STATE_MAGIC: &[u8; 8] = b"QUELLST1";
 /// One FMU instance.
 pub struct Instance<M: Model> {
     name: String,
+    config: M::Config,
     guid: String,
     resource_location: String,
     logger: Logger,
@@ -99,7 +100,8 @@ fn category_of(status: Status) -> &'static str {
 }
 
 impl<M: Model> Instance<M> {
-    /// Creates an instance after checking the GUID; `Err` carries the message to log.
+    /// Creates an instance after loading the model's configuration from the resources and
+    /// checking the GUID; `Err` carries the message to log.
     pub fn new(
         name: &str,
         guid: &str,
@@ -107,17 +109,20 @@ impl<M: Model> Instance<M> {
         logger: Logger,
         logging_on: bool,
     ) -> Result<Self, String> {
-        let expected = crate::describe::guid::<M>();
+        let config = load_config::<M>(resource_location)?;
+        let expected = crate::describe::guid::<M>(&config);
         if guid != expected {
             return Err(format!(
                 "fmi2Instantiate: fmuGUID \"{guid}\" does not match this binary's GUID \"{expected}\" \
                  (modelDescription.xml and binary come from different builds)"
             ));
         }
-        let layout = Layout::new(M::variables()).map_err(|e| format!("fmi2Instantiate: {e}"))?;
+        let layout =
+            Layout::new(M::variables(&config)).map_err(|e| format!("fmi2Instantiate: {e}"))?;
         let values = layout.start_values();
         Ok(Self {
             name: name.to_string(),
+            config,
             guid: expected,
             resource_location: resource_location.to_string(),
             logger,
@@ -286,7 +291,7 @@ impl<M: Model> Instance<M> {
         if let Err(s) = self.expect_state("fmi2ExitInitializationMode", &[InitializationMode]) {
             return s;
         }
-        match M::new(&self.sim.values) {
+        match M::new(&self.config, &self.sim.values) {
             Ok(model) => {
                 self.sim.model = Some(model);
                 self.sim.state = StepComplete;
@@ -340,7 +345,7 @@ impl<M: Model> Instance<M> {
         match &self.sim.model {
             Some(model) => model.calculate_outputs(t, &mut self.sim.values),
             None => {
-                if let Ok(model) = M::new(&self.sim.values) {
+                if let Ok(model) = M::new(&self.config, &self.sim.values) {
                     model.calculate_outputs(t, &mut self.sim.values);
                 }
             }
@@ -809,6 +814,37 @@ impl<M: Model> Instance<M> {
         self.saved.insert(handle, boxed);
         Ok(handle)
     }
+}
+
+/// The folder a `file:` resource-location URI names (file:///p, file:/p, file://localhost/p;
+/// percent-encoded characters decoded).
+pub fn resource_folder(uri: &str) -> Result<std::path::PathBuf, String> {
+    let rest = uri
+        .strip_prefix("file://localhost")
+        .or_else(|| uri.strip_prefix("file://"))
+        .or_else(|| uri.strip_prefix("file:"))
+        .ok_or_else(|| format!("fmuResourceLocation \"{uri}\" is not a file: URI"))?;
+    let decoded = percent_encoding::percent_decode_str(rest)
+        .decode_utf8()
+        .map_err(|_| {
+            format!("fmuResourceLocation \"{uri}\" is not valid UTF-8 after percent-decoding")
+        })?;
+    Ok(std::path::PathBuf::from(decoded.as_ref()))
+}
+
+fn load_config<M: Model>(resource_location: &str) -> Result<M::Config, String> {
+    use crate::model::Config;
+    let Some(file) = <M::Config as Config>::FILE else {
+        return <M::Config as Config>::fixed()
+            .ok_or_else(|| "fmi2Instantiate: the model has neither a configuration file nor a fixed configuration".into());
+    };
+    let folder = resource_folder(resource_location).map_err(|e| format!("fmi2Instantiate: {e}"))?;
+    let path = folder.join(file);
+    let text = std::fs::read_to_string(&path).map_err(|e| {
+        format!("fmi2Instantiate: cannot read the configuration {}: {e} (fmuResourceLocation = \"{resource_location}\")", path.display())
+    })?;
+    <M::Config as Config>::parse(&text)
+        .map_err(|e| format!("fmi2Instantiate: {}: {e}", path.display()))
 }
 
 /// The value a status query returns.

@@ -1,26 +1,53 @@
 //! What a model declares once: its variables and its physics.
 //!
 //! The same declaration produces the `modelDescription.xml` ([`crate::describe`]) and the
-//! binary's get/set dispatch ([`crate::values`]), so the two can never disagree.
+//! binary's get/set dispatch ([`crate::values`]), so the two can never disagree. A model may
+//! take a configuration ([`Config`]) from the FMU's `resources/` folder, so that one binary
+//! serves many FMUs (the spec-driven controllers); its declaration is then a function of it.
 
 use crate::values::Values;
 use quell_modeldescription::{Causality, Initial, Variability};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
+/// A model's configuration, read from a file in the FMU's `resources/` folder.
+pub trait Config: Sized + Clone + Send + 'static {
+    /// The file under `resources/` (None: the model needs no configuration).
+    const FILE: Option<&'static str>;
+
+    /// Parses the file's text; the error says what is wrong and where.
+    fn parse(text: &str) -> Result<Self, String>;
+
+    /// The configuration of a model without a file.
+    fn fixed() -> Option<Self>;
+}
+
+/// Models fixed in Rust have no configuration.
+impl Config for () {
+    const FILE: Option<&'static str> = None;
+
+    fn parse(_: &str) -> Result<Self, String> {
+        Ok(())
+    }
+
+    fn fixed() -> Option<Self> {
+        Some(())
+    }
+}
+
 /// Static facts about a model.
 #[derive(Debug, Clone)]
 pub struct ModelInfo {
     /// Model name (also the `.fmu` file name).
-    pub name: &'static str,
+    pub name: String,
     /// C identifier: the shared library's base name and the `modelIdentifier`.
-    pub identifier: &'static str,
+    pub identifier: String,
     /// One-line description.
-    pub description: &'static str,
+    pub description: String,
     /// Thesis section the model implements, for the documentation page.
-    pub thesis_section: &'static str,
+    pub thesis_section: String,
     /// A paragraph (HTML allowed) for documentation/index.html.
-    pub documentation: &'static str,
+    pub documentation: String,
     /// Default experiment: start, stop, step size.
     pub default_experiment: (f64, f64, f64),
 }
@@ -33,7 +60,7 @@ pub enum Kind {
         /// Start value.
         start: Option<f64>,
         /// Unit name (defined in UnitDefinitions by the describer).
-        unit: Option<&'static str>,
+        unit: Option<String>,
         /// Minimum.
         min: Option<f64>,
         /// Maximum.
@@ -58,7 +85,7 @@ pub enum Kind {
     /// fmi2String.
     String {
         /// Start value.
-        start: Option<&'static str>,
+        start: Option<String>,
     },
 }
 
@@ -66,11 +93,11 @@ pub enum Kind {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Variable {
     /// Unique name.
-    pub name: &'static str,
+    pub name: String,
     /// Value reference, unique within its type.
     pub vr: u32,
     /// What the variable is.
-    pub description: &'static str,
+    pub description: String,
     /// FMI causality.
     pub causality: Causality,
     /// FMI variability.
@@ -80,15 +107,15 @@ pub struct Variable {
     /// Type, start value and range.
     pub kind: Kind,
     /// For outputs: the inputs it depends on directly (feedthrough), by name.
-    pub depends_on: Option<Vec<&'static str>>,
+    pub depends_on: Option<Vec<String>>,
 }
 
 impl Variable {
-    fn new(name: &'static str, vr: u32, description: &'static str, kind: Kind) -> Self {
+    fn new(name: impl Into<String>, vr: u32, description: impl Into<String>, kind: Kind) -> Self {
         Self {
-            name,
+            name: name.into(),
             vr,
-            description,
+            description: description.into(),
             causality: Causality::Local,
             variability: Variability::Continuous,
             initial: None,
@@ -98,14 +125,19 @@ impl Variable {
     }
 
     /// A continuous Real input with a start value.
-    pub fn real_input(name: &'static str, vr: u32, start: f64, description: &'static str) -> Self {
+    pub fn real_input(
+        name: impl Into<String>,
+        vr: u32,
+        start: f64,
+        description: impl Into<String>,
+    ) -> Self {
         let mut v = Self::new(name, vr, description, real(Some(start)));
         v.causality = Causality::Input;
         v
     }
 
     /// A continuous Real output computed by the model.
-    pub fn real_output(name: &'static str, vr: u32, description: &'static str) -> Self {
+    pub fn real_output(name: impl Into<String>, vr: u32, description: impl Into<String>) -> Self {
         let mut v = Self::new(name, vr, description, real(None));
         v.causality = Causality::Output;
         v
@@ -113,10 +145,10 @@ impl Variable {
 
     /// A fixed Real parameter.
     pub fn real_parameter(
-        name: &'static str,
+        name: impl Into<String>,
         vr: u32,
         start: f64,
-        description: &'static str,
+        description: impl Into<String>,
     ) -> Self {
         let mut v = Self::new(name, vr, description, real(Some(start)));
         v.causality = Causality::Parameter;
@@ -126,10 +158,10 @@ impl Variable {
 
     /// A fixed Integer parameter.
     pub fn integer_parameter(
-        name: &'static str,
+        name: impl Into<String>,
         vr: u32,
         start: i32,
-        description: &'static str,
+        description: impl Into<String>,
     ) -> Self {
         let mut v = Self::new(
             name,
@@ -148,10 +180,10 @@ impl Variable {
 
     /// A fixed Boolean parameter.
     pub fn boolean_parameter(
-        name: &'static str,
+        name: impl Into<String>,
         vr: u32,
         start: bool,
-        description: &'static str,
+        description: impl Into<String>,
     ) -> Self {
         let mut v = Self::new(name, vr, description, Kind::Boolean { start: Some(start) });
         v.causality = Causality::Parameter;
@@ -166,9 +198,9 @@ impl Variable {
     }
 
     /// Sets the unit of a Real.
-    pub fn unit(mut self, unit: &'static str) -> Self {
+    pub fn unit(mut self, unit: impl Into<String>) -> Self {
         if let Kind::Real { unit: u, .. } = &mut self.kind {
-            *u = Some(unit);
+            *u = Some(unit.into());
         }
         self
     }
@@ -198,8 +230,8 @@ impl Variable {
     }
 
     /// Declares the inputs an output depends on directly.
-    pub fn depends_on(mut self, inputs: &[&'static str]) -> Self {
-        self.depends_on = Some(inputs.to_vec());
+    pub fn depends_on(mut self, inputs: &[&str]) -> Self {
+        self.depends_on = Some(inputs.iter().map(|s| s.to_string()).collect());
         self
     }
 }
@@ -221,15 +253,18 @@ fn real(start: Option<f64>) -> Kind {
 /// and parameters from it and writes its outputs into it. Its own state (filters, delay
 /// lines) lives in `Self`, which must serialize losslessly for FMU-state support.
 pub trait Model: Sized + Clone + Send + Serialize + DeserializeOwned + 'static {
+    /// The configuration from `resources/` (`()` for models fixed in Rust).
+    type Config: Config;
+
     /// Static facts about the model.
-    fn info() -> ModelInfo;
+    fn info(config: &Self::Config) -> ModelInfo;
 
     /// Every variable, in the order of the model description.
-    fn variables() -> Vec<Variable>;
+    fn variables(config: &Self::Config) -> Vec<Variable>;
 
     /// Builds the model at rest from the parameters in `values` (at the end of
     /// initialization). An error names the parameter and says why.
-    fn new(values: &Values) -> Result<Self, String>;
+    fn new(config: &Self::Config, values: &Values) -> Result<Self, String>;
 
     /// Writes the outputs at time `t` for the current state and inputs.
     fn calculate_outputs(&self, t: f64, values: &mut Values);

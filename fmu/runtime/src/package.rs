@@ -34,16 +34,20 @@ pub fn library_file_name(identifier: &str) -> String {
     format!("lib{identifier}.so")
 }
 
-/// Writes `<out_dir>/<name>.fmu` for model `M` from the shared library found in
-/// `binary_dir`: modelDescription.xml, binaries/linux64/<identifier>.so and
-/// documentation/index.html. Returns the archive's path.
+/// Writes `<out_dir>/<name>.fmu` for model `M` from the shared library `library` (a base name
+/// in `binary_dir`): modelDescription.xml, binaries/linux64/<identifier>.so,
+/// documentation/index.html and `resources` (name, content) under resources/. A generic
+/// binary serves several FMUs: it is copied under each one's identifier. Returns the path.
 pub fn package_model<M: Model>(
+    config: &M::Config,
+    library: &str,
     binary_dir: &Path,
     out_dir: &Path,
     generated_at: Option<String>,
+    resources: &[(String, Vec<u8>)],
 ) -> Result<PathBuf, PackageError> {
-    let info = M::info();
-    let binary = binary_dir.join(library_file_name(info.identifier));
+    let info = M::info(config);
+    let binary = binary_dir.join(library_file_name(library));
     if !binary.is_file() {
         return Err(PackageError::MissingBinary(binary));
     }
@@ -54,15 +58,20 @@ pub fn package_model<M: Model>(
     let so = std::fs::read(&binary).map_err(io(&binary))?;
     std::fs::create_dir_all(out_dir).map_err(io(out_dir))?;
     let target = out_dir.join(format!("{}.fmu", info.name));
-    let xml = quell_modeldescription::write(&model_description::<M>(generated_at));
-    let entries: Vec<(String, Vec<u8>)> = vec![
+    let xml = quell_modeldescription::write(&model_description::<M>(config, generated_at));
+    let mut entries: Vec<(String, Vec<u8>)> = vec![
         ("modelDescription.xml".into(), xml.into_bytes()),
         (format!("binaries/linux64/{}.so", info.identifier), so),
         (
             "documentation/index.html".into(),
-            documentation::<M>().into_bytes(),
+            documentation::<M>(config).into_bytes(),
         ),
     ];
+    entries.extend(
+        resources
+            .iter()
+            .map(|(name, data)| (format!("resources/{name}"), data.clone())),
+    );
     write_archive(&target, &entries)?;
     Ok(target)
 }

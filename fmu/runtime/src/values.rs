@@ -82,7 +82,7 @@ impl Layout {
                 Kind::Real { start, .. } => values.reals.push(start.unwrap_or(0.0)),
                 Kind::Integer { start, .. } => values.integers.push(start.unwrap_or(0)),
                 Kind::Boolean { start } => values.booleans.push(start.unwrap_or(false)),
-                Kind::String { start } => values.strings.push(start.unwrap_or("").to_string()),
+                Kind::String { start } => values.strings.push(start.clone().unwrap_or_default()),
             }
         }
         values.slots = self

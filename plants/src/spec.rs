@@ -1,0 +1,256 @@
+//! Plant FMUs from a declarative spec: a rational transfer function with dead time, and its
+//! disturbance and noise inputs. One generic binary reads `resources/spec.toml`.
+//!
+//! ```toml
+//! name = "TestProblemB"
+//! description = "…"
+//! thesis = "§4.4"
+//! [model]
+//! num = [2.0, 1.0]
+//! den = [1.0, 2.0, 1.0]
+//! delay = 1.0
+//! ```
+//!
+//! Signals as for [`crate::fopdt`]: y_process = G·(u + d1), y = y_process + d2,
+//! y_measured = y + n. Off-nominal runs use the parameters `time_scale` (every time constant
+//! of the rational part scaled: G(k·s)) and `gain_scale`.
+
+use quell_control::held::HeldSystem;
+use quell_control::history::HeldHistory;
+use quell_control::network::NetworkBuilder;
+use quell_control::tf::TransferFunction;
+use quell_fmu::{Config, Model, ModelInfo, Values, Variable};
+use serde::{Deserialize, Serialize};
+
+/// The transfer function of a plant spec.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelSpec {
+    /// Numerator, highest power first.
+    pub num: Vec<f64>,
+    /// Denominator, highest power first.
+    pub den: Vec<f64>,
+    /// Dead time in s.
+    #[serde(default)]
+    pub delay: f64,
+}
+
+/// A plant spec.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSpec {
+    /// FMU name.
+    pub name: String,
+    /// `modelIdentifier` (default: "quell_" and the lower-case name).
+    #[serde(default)]
+    pub identifier: Option<String>,
+    /// One-line description.
+    #[serde(default)]
+    pub description: String,
+    /// Thesis section.
+    #[serde(default)]
+    pub thesis: String,
+    /// The transfer function.
+    pub model: ModelSpec,
+}
+
+impl PlantSpec {
+    /// The `modelIdentifier`.
+    pub fn identifier(&self) -> String {
+        self.identifier.clone().unwrap_or_else(|| {
+            let body: String = self
+                .name
+                .chars()
+                .map(|c| {
+                    if c.is_ascii_alphanumeric() {
+                        c.to_ascii_lowercase()
+                    } else {
+                        '_'
+                    }
+                })
+                .collect();
+            format!("quell_{body}")
+        })
+    }
+
+    /// G(k·s)·gain, checked.
+    pub fn transfer_function(
+        &self,
+        time_scale: f64,
+        gain_scale: f64,
+    ) -> Result<TransferFunction, String> {
+        let scale = |p: &[f64]| -> Vec<f64> {
+            let n = p.len();
+            p.iter()
+                .enumerate()
+                .map(|(i, c)| c * time_scale.powi((n - 1 - i) as i32))
+                .collect()
+        };
+        let num: Vec<f64> = scale(&self.model.num)
+            .iter()
+            .map(|c| c * gain_scale)
+            .collect();
+        TransferFunction::new("model", &num, &scale(&self.model.den), self.model.delay)
+            .map_err(|e| e.to_string())
+    }
+
+    /// Whether u reaches y without delay or lag (biproper and no dead time).
+    fn feedthrough(&self) -> bool {
+        self.transfer_function(1.0, 1.0)
+            .map(|g| g.relative_degree() == 0 && g.delay == 0.0)
+            .unwrap_or(false)
+    }
+}
+
+impl Config for PlantSpec {
+    const FILE: Option<&'static str> = Some("spec.toml");
+
+    fn parse(text: &str) -> Result<Self, String> {
+        let spec: PlantSpec = toml::from_str(text).map_err(|e| e.to_string())?;
+        if spec.name.trim().is_empty() {
+            return Err("name is empty".into());
+        }
+        spec.transfer_function(1.0, 1.0)?;
+        Ok(spec)
+    }
+
+    fn fixed() -> Option<Self> {
+        None
+    }
+}
+
+/// Value references (all Real).
+pub mod vr {
+    /// Plant input.
+    pub const U: u32 = 0;
+    /// Process disturbance.
+    pub const D1: u32 = 1;
+    /// Output disturbance.
+    pub const D2: u32 = 2;
+    /// Measurement noise.
+    pub const N: u32 = 3;
+    /// Output y.
+    pub const Y: u32 = 4;
+    /// Sensor reading.
+    pub const Y_MEASURED: u32 = 5;
+    /// Process output.
+    pub const Y_PROCESS: u32 = 6;
+    /// Time-constant scale.
+    pub const TIME_SCALE: u32 = 10;
+    /// Gain scale.
+    pub const GAIN_SCALE: u32 = 11;
+}
+
+/// The spec-driven SISO plant.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct SisoSpecPlant {
+    system: HeldSystem,
+    /// Without dead time the input is an external input of the network, so that a biproper
+    /// plant's feedthrough acts at once; otherwise it enters through the dead-time history.
+    direct: bool,
+}
+
+impl Model for SisoSpecPlant {
+    type Config = PlantSpec;
+
+    fn info(spec: &PlantSpec) -> ModelInfo {
+        ModelInfo {
+            name: spec.name.clone(),
+            identifier: spec.identifier(),
+            description: if spec.description.is_empty() {
+                format!("Plant {:?}/{:?} e^(-{} s)", spec.model.num, spec.model.den, spec.model.delay)
+            } else {
+                spec.description.clone()
+            },
+            thesis_section: spec.thesis.clone(),
+            documentation: format!(
+                "<p>Plant G(s) = num/den &middot; e<sup>-{} s</sup>, num = {:?}, den = {:?}; \
+                 y_process = G(u + d1), y = y_process + d2, y_measured = y + n. Exact integration for \
+                 inputs held over each step; <code>time_scale</code> k gives G(k s), \
+                 <code>gain_scale</code> scales the gain.</p>",
+                spec.model.delay, spec.model.num, spec.model.den
+            ),
+            default_experiment: (0.0, 100.0, 0.001),
+        }
+    }
+
+    fn variables(spec: &PlantSpec) -> Vec<Variable> {
+        let through: &[&str] = if spec.feedthrough() {
+            &["u", "d1", "d2"]
+        } else {
+            &["d2"]
+        };
+        let mut measured: Vec<&str> = through.to_vec();
+        measured.push("n");
+        let process: &[&str] = if spec.feedthrough() {
+            &["u", "d1"]
+        } else {
+            &[]
+        };
+        vec![
+            Variable::real_input("u", vr::U, 0.0, "Plant input"),
+            Variable::real_input(
+                "d1",
+                vr::D1,
+                0.0,
+                "Process disturbance, added to the plant input",
+            ),
+            Variable::real_input("d2", vr::D2, 0.0, "Output (measurement) disturbance"),
+            Variable::real_input("n", vr::N, 0.0, "Measurement noise, sensor only"),
+            Variable::real_output("y", vr::Y, "Plant output y_process + d2").depends_on(through),
+            Variable::real_output("y_measured", vr::Y_MEASURED, "Sensor reading y + n")
+                .depends_on(&measured),
+            Variable::real_output("y_process", vr::Y_PROCESS, "Process output G(u + d1)")
+                .depends_on(process),
+            Variable::real_parameter(
+                "time_scale",
+                vr::TIME_SCALE,
+                1.0,
+                "Scale of every time constant: G(k s)",
+            )
+            .min(1e-6),
+            Variable::real_parameter("gain_scale", vr::GAIN_SCALE, 1.0, "Scale of the gain"),
+        ]
+    }
+
+    fn new(spec: &PlantSpec, values: &Values) -> Result<Self, String> {
+        let g = spec.transfer_function(values.real(vr::TIME_SCALE), values.real(vr::GAIN_SCALE))?;
+        let mut net = NetworkBuilder::new(1);
+        let input = net.input(0);
+        let rational = TransferFunction {
+            delay: 0.0,
+            ..g.clone()
+        };
+        let y = net.chain(&rational.cascade(), input);
+        let direct = g.delay == 0.0;
+        let history = HeldHistory::new(g.delay, if direct { vec![] } else { vec![0.0] })
+            .map_err(|e| e.to_string())?;
+        Ok(Self {
+            system: HeldSystem::new(net.build(&[y]), usize::from(direct), history),
+            direct,
+        })
+    }
+
+    fn calculate_outputs(&self, t: f64, values: &mut Values) {
+        let v = values.real(vr::U) + values.real(vr::D1);
+        let y_process = if self.direct {
+            self.system.outputs(t, &[v])[0]
+        } else {
+            self.system.outputs(t, &[])[0]
+        };
+        let y = y_process + values.real(vr::D2);
+        values.set_real(vr::Y_PROCESS, y_process);
+        values.set_real(vr::Y, y);
+        values.set_real(vr::Y_MEASURED, y + values.real(vr::N));
+    }
+
+    fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<(), String> {
+        let v = values.real(vr::U) + values.real(vr::D1);
+        if self.direct {
+            self.system.step(t, h, &[v], &[]);
+        } else {
+            self.system.step(t, h, &[], &[v]);
+        }
+        Ok(())
+    }
+}
