@@ -8,14 +8,15 @@ use nalgebra::DVector;
 use serde::{Deserialize, Serialize};
 
 /// A [`Network`] whose inputs are `external` held signals followed by the delayed channels of
-/// one [`HeldHistory`]. `step` records the signals that enter the dead time, then advances the
-/// state exactly over each sub-interval on which all inputs are constant.
+/// one or more [`HeldHistory`] (one per distinct dead time, in order). `step` records the
+/// signals that enter each dead time, then advances the state exactly over each sub-interval
+/// on which all inputs are constant (the union of every history's switching instants).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct HeldSystem {
     system: StateSpace,
     external: usize,
     x: DVector<f64>,
-    history: HeldHistory,
+    histories: Vec<HeldHistory>,
     #[serde(skip)]
     propagator: Option<HeldPropagator>,
 }
@@ -24,18 +25,28 @@ impl HeldSystem {
     /// Wraps `network`, whose first `external` inputs are held signals and whose remaining
     /// inputs are the delayed channels of `history`; the state starts at zero.
     pub fn new(network: Network, external: usize, history: HeldHistory) -> Self {
+        Self::with_histories(network, external, vec![history])
+    }
+
+    /// As [`HeldSystem::new`] with several dead times: the delayed inputs are the channels of
+    /// `histories` one after the other.
+    pub fn with_histories(network: Network, external: usize, histories: Vec<HeldHistory>) -> Self {
         let n = network.system.states();
+        debug_assert_eq!(
+            network.system.inputs(),
+            external + histories.iter().map(HeldHistory::channels).sum::<usize>()
+        );
         Self {
             system: network.system,
             external,
             x: DVector::zeros(n),
-            history,
+            histories,
             propagator: None,
         }
     }
 
     /// Replaces the matrices (a retuned design with the same structure), keeping the state
-    /// and the history. Returns false, changing nothing, if the dimensions differ.
+    /// and the histories. Returns false, changing nothing, if the dimensions differ.
     pub fn retune(&mut self, network: Network) -> bool {
         let s = &network.system;
         if s.states() != self.system.states()
@@ -49,36 +60,55 @@ impl HeldSystem {
         true
     }
 
-    fn inputs(&self, external: &[f64], delayed: &[f64]) -> DVector<f64> {
+    fn inputs(&self, external: &[f64], delayed: impl Iterator<Item = f64>) -> DVector<f64> {
         debug_assert_eq!(external.len(), self.external);
         DVector::from_iterator(
             self.system.inputs(),
-            external.iter().chain(delayed.iter()).copied(),
+            external.iter().copied().chain(delayed),
         )
     }
 
     /// Network outputs at instant `t` for the current held `external` inputs.
     pub fn outputs(&self, t: f64, external: &[f64]) -> DVector<f64> {
-        let w = self.inputs(external, &self.history.delayed_at(t));
+        let delayed = self.histories.iter().flat_map(|h| h.delayed_at(t));
+        let w = self.inputs(external, delayed);
         self.system.output(&self.x, &w)
     }
 
-    /// Records `entering` (the values that enter the dead time from `t` on) and advances the
-    /// state from `t` to `t + h` with `external` held.
+    /// Records `entering` (the values that enter the single dead time from `t` on) and
+    /// advances the state from `t` to `t + h` with `external` held.
     pub fn step(&mut self, t: f64, h: f64, external: &[f64], entering: &[f64]) {
-        self.history.record(t, entering);
-        let segments = self.history.segments(t, h);
-        let propagator = self.propagator.get_or_insert_with(|| {
-            HeldPropagator::new(self.system.a.clone(), self.system.b.clone())
-        });
-        for segment in segments {
-            let w = DVector::from_iterator(
-                self.system.inputs(),
-                external.iter().chain(segment.values.iter()).copied(),
-            );
-            propagator.advance(&mut self.x, &w, segment.duration);
+        self.step_groups(t, h, external, &[entering]);
+    }
+
+    /// As [`HeldSystem::step`] with one slice of entering values per history.
+    pub fn step_groups(&mut self, t: f64, h: f64, external: &[f64], entering: &[&[f64]]) {
+        for (history, values) in self.histories.iter_mut().zip(entering) {
+            history.record(t, values);
         }
-        self.history.prune(t + h);
+        let mut offsets = vec![0.0];
+        for history in &self.histories {
+            offsets.extend(history.breakpoints(t, h));
+        }
+        offsets.sort_by(f64::total_cmp);
+        offsets.dedup();
+        let mut propagator = self
+            .propagator
+            .take()
+            .unwrap_or_else(|| HeldPropagator::new(self.system.a.clone(), self.system.b.clone()));
+        for (i, offset) in offsets.iter().enumerate() {
+            let end = offsets.get(i + 1).copied().unwrap_or(h);
+            let delayed = self
+                .histories
+                .iter()
+                .flat_map(|hist| hist.values_at(t, h, *offset));
+            let w = self.inputs(external, delayed);
+            propagator.advance(&mut self.x, &w, end - offset);
+        }
+        self.propagator = Some(propagator);
+        for history in &mut self.histories {
+            history.prune(t + h);
+        }
     }
 
     /// The state vector.
@@ -86,8 +116,8 @@ impl HeldSystem {
         &self.x
     }
 
-    /// The dead-time history.
-    pub fn history(&self) -> &HeldHistory {
-        &self.history
+    /// The dead-time histories.
+    pub fn histories(&self) -> &[HeldHistory] {
+        &self.histories
     }
 }

@@ -19,17 +19,6 @@ pub struct HeldHistory {
     entries: VecDeque<(f64, Vec<f64>)>,
 }
 
-/// One sub-interval of a step on which the delayed signals are constant.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Segment {
-    /// Start, as an offset from the step's start time.
-    pub offset: f64,
-    /// Duration.
-    pub duration: f64,
-    /// Delayed values on the sub-interval.
-    pub values: Vec<f64>,
-}
-
 impl HeldHistory {
     /// A history with dead time `delay` whose signals equal `initial` before any record.
     pub fn new(delay: f64, initial: Vec<f64>) -> Result<Self, DesignError> {
@@ -91,32 +80,29 @@ impl HeldHistory {
         }
     }
 
-    /// The sub-intervals of [t, t + h) on which the delayed values are constant.
-    pub fn segments(&self, t: f64, h: f64) -> Vec<Segment> {
+    /// Offsets in (0, h) at which the delayed values switch during [t, t + h).
+    pub fn breakpoints(&self, t: f64, h: f64) -> Vec<f64> {
         let first = self.switched_by(t, h, 0.0);
-        let values = match first {
+        self.entries
+            .iter()
+            .skip(first)
+            .map(|(tk, _)| self.offset(*tk, t, h))
+            .take_while(|o| *o < h)
+            .collect()
+    }
+
+    /// The delayed values on the sub-interval of [t, t + h) that starts at `offset` (one of
+    /// 0 and the [`HeldHistory::breakpoints`] of any history).
+    pub fn values_at(&self, t: f64, h: f64, offset: f64) -> Vec<f64> {
+        match self.switched_by(t, h, offset) {
             0 => self.initial.clone(),
             n => self.entries[n - 1].1.clone(),
-        };
-        let mut out = vec![Segment {
-            offset: 0.0,
-            duration: h,
-            values,
-        }];
-        for (tk, v) in self.entries.iter().skip(first) {
-            let offset = self.offset(*tk, t, h);
-            if offset >= h {
-                break;
-            }
-            let last = out.last_mut().expect("at least one segment");
-            last.duration = offset - last.offset;
-            out.push(Segment {
-                offset,
-                duration: h - offset,
-                values: v.clone(),
-            });
         }
-        out
+    }
+
+    /// Number of delayed channels.
+    pub fn channels(&self) -> usize {
+        self.initial.len()
     }
 
     /// Drops records that can no longer influence the delayed values at or after `t`.

@@ -20,5 +20,6 @@ pub mod roots;
 pub mod siso;
 pub mod statespace;
 pub mod tf;
+pub mod tfm;
 
 pub use error::DesignError;

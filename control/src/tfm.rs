@@ -1,0 +1,122 @@
+//! Transfer-function matrices with a dead time per element, and their exact held
+//! simulation (the MIMO plants of thesis chapters 5-6).
+
+use crate::error::DesignError;
+use crate::held::HeldSystem;
+use crate::history::HeldHistory;
+use crate::network::{NetworkBuilder, Signal};
+use crate::tf::TransferFunction;
+use nalgebra::DMatrix;
+use num_complex::Complex64;
+use serde::{Deserialize, Serialize};
+
+/// An outputs × inputs matrix of transfer functions; `None` is a zero element.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TfMatrix {
+    elements: Vec<Vec<Option<TransferFunction>>>,
+    inputs: usize,
+}
+
+impl TfMatrix {
+    /// A matrix from rows of elements; every row must have the same length.
+    pub fn new(elements: Vec<Vec<Option<TransferFunction>>>) -> Result<Self, DesignError> {
+        let inputs = elements.first().map_or(0, Vec::len);
+        if elements.is_empty() || inputs == 0 || elements.iter().any(|r| r.len() != inputs) {
+            return Err(DesignError::Degenerate {
+                element: "transfer-function matrix".into(),
+                why: "rows must be non-empty and of equal length",
+            });
+        }
+        Ok(Self { elements, inputs })
+    }
+
+    /// Number of outputs (rows).
+    pub fn outputs(&self) -> usize {
+        self.elements.len()
+    }
+
+    /// Number of inputs (columns).
+    pub fn inputs(&self) -> usize {
+        self.inputs
+    }
+
+    /// Element (i, j), 0-based.
+    pub fn element(&self, i: usize, j: usize) -> Option<&TransferFunction> {
+        self.elements[i][j].as_ref()
+    }
+
+    /// Frequency response at s.
+    pub fn eval(&self, s: Complex64) -> DMatrix<Complex64> {
+        DMatrix::from_fn(self.outputs(), self.inputs, |i, j| {
+            self.element(i, j)
+                .map_or(Complex64::new(0.0, 0.0), |g| g.eval(s))
+        })
+    }
+
+    /// The distinct non-zero dead times, ascending.
+    fn delays(&self) -> Vec<f64> {
+        let mut d: Vec<f64> = self
+            .elements
+            .iter()
+            .flatten()
+            .flatten()
+            .map(|g| g.delay)
+            .filter(|d| *d > 0.0)
+            .collect();
+        d.sort_by(f64::total_cmp);
+        d.dedup();
+        d
+    }
+
+    /// The matrix as an exact held simulation at rest.
+    pub fn simulation(&self) -> Result<MimoSimulation, DesignError> {
+        let m = self.inputs;
+        let delays = self.delays();
+        let mut net = NetworkBuilder::new(m * (1 + delays.len()));
+        let mut outputs = Vec::with_capacity(self.outputs());
+        for row in &self.elements {
+            let mut y = Signal::zero();
+            for (j, g) in row.iter().enumerate() {
+                let Some(g) = g else { continue };
+                let channel = match delays.iter().position(|d| *d == g.delay) {
+                    Some(k) => m * (1 + k) + j,
+                    None => j,
+                };
+                let rational = TransferFunction {
+                    delay: 0.0,
+                    ..g.clone()
+                };
+                y = y + net.chain(&rational.cascade(), net.input(channel));
+            }
+            outputs.push(y);
+        }
+        let histories = delays
+            .iter()
+            .map(|d| HeldHistory::new(*d, vec![0.0; m]))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(MimoSimulation {
+            system: HeldSystem::with_histories(net.build(&outputs), m, histories),
+            groups: delays.len(),
+        })
+    }
+}
+
+/// A running [`TfMatrix`]: inputs held over each step, outputs exact at every instant.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MimoSimulation {
+    system: HeldSystem,
+    groups: usize,
+}
+
+impl MimoSimulation {
+    /// Outputs at `t` for the held inputs `u` (which act at once on delay-free elements).
+    pub fn outputs(&self, t: f64, u: &[f64]) -> Vec<f64> {
+        self.system.outputs(t, u).iter().copied().collect()
+    }
+
+    /// Advances from `t` to `t + h` with `u` held.
+    pub fn step(&mut self, t: f64, h: f64, u: &[f64]) {
+        let entering: Vec<&[f64]> = (0..self.groups).map(|_| u).collect();
+        self.system.step_groups(t, h, u, &entering);
+    }
+}
