@@ -3,7 +3,9 @@
 #![warn(missing_docs)]
 
 pub mod fopdt;
+pub mod mimo_spec;
 pub mod spec;
 
 pub use fopdt::{Fopdt, FopdtPlantFmu};
+pub use mimo_spec::{MimoPlantSpec, MimoSpecPlant};
 pub use spec::{PlantSpec, SisoSpecPlant};

@@ -6,7 +6,7 @@
 use quell_controllers::SisoSpecController;
 use quell_fmu::package::{package_model, PackageError};
 use quell_fmu::{Config, Model};
-use quell_plants::SisoSpecPlant;
+use quell_plants::{MimoSpecPlant, SisoSpecPlant};
 use std::path::{Path, PathBuf};
 
 /// What a spec describes.
@@ -14,7 +14,8 @@ use std::path::{Path, PathBuf};
 pub enum SpecKind {
     /// A controller (`quell_controllers::spec`).
     Controller,
-    /// A plant (`quell_plants::spec`).
+    /// A plant (`quell_plants::spec`, or `quell_plants::mimo_spec` when the spec has
+    /// `elements`).
     Plant,
 }
 
@@ -78,7 +79,16 @@ pub fn package_from_spec(
             date,
         ),
         SpecKind::Plant => {
-            package_spec::<SisoSpecPlant>(spec, "quell_siso_plant", binary_dir, out_dir, date)
+            let text = std::fs::read_to_string(spec)
+                .map_err(|e| Error::Spec(spec.to_path_buf(), e.to_string()))?;
+            if text
+                .parse::<toml::Table>()
+                .is_ok_and(|t| t.contains_key("elements"))
+            {
+                package_spec::<MimoSpecPlant>(spec, "quell_mimo_plant", binary_dir, out_dir, date)
+            } else {
+                package_spec::<SisoSpecPlant>(spec, "quell_siso_plant", binary_dir, out_dir, date)
+            }
         }
     }
 }

@@ -1,0 +1,422 @@
+//! MIMO plant FMUs from a declarative spec: a transfer-function matrix with a dead time per
+//! element (the plants of thesis chapters 5-6: four-tank, Wood-Berry, Shell heavy oil,
+//! grinding circuit). One generic binary reads `resources/spec.toml`.
+//!
+//! ```toml
+//! name = "WoodBerry"
+//! inputs = ["R", "S"]
+//! outputs = ["XD", "XB"]
+//! [[elements]]                 # missing elements are zero
+//! output = "XD"
+//! input = "R"
+//! gain = 12.8                  # default 1
+//! num = [1.0]                  # a polynomial, or a list of factors [[-1.8, 1.0], …]
+//! den = [16.7, 1.0]            # idem: [[0.9, 1.0], [17.0, 1.0]]
+//! delay = 1.0
+//! ```
+//!
+//! Signals: per input j a process disturbance `d_<input>` added before the plant; per
+//! output i an output (measurement) disturbance `d_<output>`, a noise `n_<output>`, and the
+//! outputs `<output>` = process + d, `<output>_measured` = that + n, `<output>_process`.
+//! Per element the parameters `time_scale_<output>_<input>` (G_ij(k s)),
+//! `gain_scale_<output>_<input>` and `delay_<output>_<input>` give the one-at-a-time
+//! robustness runs of the thesis.
+
+use quell_control::tf::{poly_mul, TransferFunction};
+use quell_control::tfm::{MimoSimulation, TfMatrix};
+use quell_fmu::{Config, Model, ModelInfo, Values, Variable};
+use serde::{Deserialize, Serialize};
+
+/// A polynomial, written out or as a product of factors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Polynomial {
+    /// Coefficients, highest power first.
+    Coefficients(Vec<f64>),
+    /// Factors to multiply.
+    Factors(Vec<Vec<f64>>),
+}
+
+impl Polynomial {
+    /// The coefficients.
+    pub fn expand(&self) -> Vec<f64> {
+        match self {
+            Polynomial::Coefficients(c) => c.clone(),
+            Polynomial::Factors(f) => f.iter().fold(vec![1.0], |acc, x| poly_mul(&acc, x)),
+        }
+    }
+}
+
+/// One element of the matrix.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ElementSpec {
+    /// Output (row) name.
+    pub output: String,
+    /// Input (column) name.
+    pub input: String,
+    /// Gain multiplying num/den.
+    #[serde(default = "one")]
+    pub gain: f64,
+    /// Numerator.
+    pub num: Polynomial,
+    /// Denominator.
+    pub den: Polynomial,
+    /// Dead time in s.
+    #[serde(default)]
+    pub delay: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+/// A MIMO plant spec.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MimoPlantSpec {
+    /// FMU name.
+    pub name: String,
+    /// `modelIdentifier` (default: "quell_" and the lower-case name).
+    #[serde(default)]
+    pub identifier: Option<String>,
+    /// One-line description.
+    #[serde(default)]
+    pub description: String,
+    /// Thesis section.
+    #[serde(default)]
+    pub thesis: String,
+    /// Input names.
+    pub inputs: Vec<String>,
+    /// Output names.
+    pub outputs: Vec<String>,
+    /// The non-zero elements.
+    pub elements: Vec<ElementSpec>,
+}
+
+/// Per-element perturbation: time scale, gain scale, dead time.
+type Perturbation = (f64, f64, f64);
+
+impl MimoPlantSpec {
+    /// The `modelIdentifier`.
+    pub fn identifier(&self) -> String {
+        self.identifier.clone().unwrap_or_else(|| {
+            let body: String = self
+                .name
+                .chars()
+                .map(|c| {
+                    if c.is_ascii_alphanumeric() {
+                        c.to_ascii_lowercase()
+                    } else {
+                        '_'
+                    }
+                })
+                .collect();
+            format!("quell_{body}")
+        })
+    }
+
+    fn position(&self, e: &ElementSpec) -> Result<(usize, usize), String> {
+        let i = self
+            .outputs
+            .iter()
+            .position(|o| *o == e.output)
+            .ok_or_else(|| format!("element output \"{}\" is not in outputs", e.output))?;
+        let j = self
+            .inputs
+            .iter()
+            .position(|o| *o == e.input)
+            .ok_or_else(|| format!("element input \"{}\" is not in inputs", e.input))?;
+        Ok((i, j))
+    }
+
+    /// The matrix with per-element perturbations `perturb(i, j)`.
+    pub fn matrix(
+        &self,
+        perturb: impl Fn(usize, usize) -> Option<Perturbation>,
+    ) -> Result<TfMatrix, String> {
+        let mut rows = vec![vec![None; self.inputs.len()]; self.outputs.len()];
+        for e in &self.elements {
+            let (i, j) = self.position(e)?;
+            if rows[i][j].is_some() {
+                return Err(format!(
+                    "element ({}, {}) is given twice",
+                    e.output, e.input
+                ));
+            }
+            let (k, g, delay) = perturb(i, j).unwrap_or((1.0, 1.0, e.delay));
+            let scale = |p: &[f64]| -> Vec<f64> {
+                let n = p.len();
+                p.iter()
+                    .enumerate()
+                    .map(|(idx, c)| c * k.powi((n - 1 - idx) as i32))
+                    .collect()
+            };
+            let num: Vec<f64> = scale(&e.num.expand())
+                .iter()
+                .map(|c| c * e.gain * g)
+                .collect();
+            let element = format!("G({}, {})", e.output, e.input);
+            let tf = TransferFunction::new(&element, &num, &scale(&e.den.expand()), delay)
+                .map_err(|x| x.to_string())?;
+            rows[i][j] = Some(tf);
+        }
+        TfMatrix::new(rows).map_err(|e| e.to_string())
+    }
+
+    fn check(&self) -> Result<(), String> {
+        if self.name.trim().is_empty() {
+            return Err("name is empty".into());
+        }
+        if self.inputs.is_empty() || self.outputs.is_empty() {
+            return Err("inputs and outputs must not be empty".into());
+        }
+        self.matrix(|_, _| None)?;
+        let mut names: Vec<String> = Vec::new();
+        for v in variable_names(self) {
+            if names.contains(&v) {
+                return Err(format!(
+                    "the name \"{v}\" is used twice; rename an input or output"
+                ));
+            }
+            names.push(v);
+        }
+        Ok(())
+    }
+}
+
+fn variable_names(spec: &MimoPlantSpec) -> Vec<String> {
+    variables(spec).into_iter().map(|v| v.name).collect()
+}
+
+impl Config for MimoPlantSpec {
+    const FILE: Option<&'static str> = Some("spec.toml");
+
+    fn parse(text: &str) -> Result<Self, String> {
+        let spec: MimoPlantSpec = toml::from_str(text).map_err(|e| e.to_string())?;
+        spec.check()?;
+        Ok(spec)
+    }
+
+    fn fixed() -> Option<Self> {
+        None
+    }
+}
+
+/// Value-reference blocks (all Real).
+mod vr {
+    pub const INPUT: u32 = 0;
+    pub const PROCESS_DISTURBANCE: u32 = 100;
+    pub const OUTPUT: u32 = 200;
+    pub const OUTPUT_DISTURBANCE: u32 = 300;
+    pub const NOISE: u32 = 400;
+    pub const MEASURED: u32 = 500;
+    pub const PROCESS: u32 = 600;
+    pub const TIME_SCALE: u32 = 1000;
+    pub const GAIN_SCALE: u32 = 2000;
+    pub const DELAY: u32 = 3000;
+}
+
+fn element_vr(base: u32, spec: &MimoPlantSpec, i: usize, j: usize) -> u32 {
+    base + (i * spec.inputs.len() + j) as u32
+}
+
+fn refs(names: &[String]) -> Vec<&str> {
+    names.iter().map(String::as_str).collect()
+}
+
+fn variables(spec: &MimoPlantSpec) -> Vec<Variable> {
+    let mut v = Vec::new();
+    for (j, u) in spec.inputs.iter().enumerate() {
+        v.push(Variable::real_input(
+            u.clone(),
+            vr::INPUT + j as u32,
+            0.0,
+            format!("Plant input {u}"),
+        ));
+    }
+    for (j, u) in spec.inputs.iter().enumerate() {
+        v.push(Variable::real_input(
+            format!("d_{u}"),
+            vr::PROCESS_DISTURBANCE + j as u32,
+            0.0,
+            format!("Process disturbance added to {u}"),
+        ));
+    }
+    for (i, y) in spec.outputs.iter().enumerate() {
+        v.push(Variable::real_input(
+            format!("d_{y}"),
+            vr::OUTPUT_DISTURBANCE + i as u32,
+            0.0,
+            format!("Output (measurement) disturbance on {y}"),
+        ));
+        v.push(Variable::real_input(
+            format!("n_{y}"),
+            vr::NOISE + i as u32,
+            0.0,
+            format!("Measurement noise on {y} (sensor only)"),
+        ));
+    }
+    let matrix = spec.matrix(|_, _| None).ok();
+    for (i, y) in spec.outputs.iter().enumerate() {
+        // Direct feedthrough: delay-free biproper elements.
+        let direct: Vec<String> = spec
+            .inputs
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| {
+                matrix
+                    .as_ref()
+                    .and_then(|m| m.element(i, *j))
+                    .is_some_and(|g| g.delay == 0.0 && g.relative_degree() == 0)
+            })
+            .flat_map(|(_, u)| [u.clone(), format!("d_{u}")])
+            .collect();
+        let mut out_deps: Vec<String> = direct.clone();
+        out_deps.push(format!("d_{y}"));
+        let mut measured_deps = out_deps.clone();
+        measured_deps.push(format!("n_{y}"));
+        v.push(
+            Variable::real_output(
+                y.clone(),
+                vr::OUTPUT + i as u32,
+                format!("Output {y} = process + d_{y}"),
+            )
+            .depends_on(&refs(&out_deps)),
+        );
+        v.push(
+            Variable::real_output(
+                format!("{y}_measured"),
+                vr::MEASURED + i as u32,
+                format!("Sensor reading of {y} (+ n_{y})"),
+            )
+            .depends_on(&refs(&measured_deps)),
+        );
+        v.push(
+            Variable::real_output(
+                format!("{y}_process"),
+                vr::PROCESS + i as u32,
+                format!("Process part of {y}"),
+            )
+            .depends_on(&refs(&direct)),
+        );
+    }
+    for e in &spec.elements {
+        let Ok((i, j)) = spec.position(e) else {
+            continue;
+        };
+        let tag = format!("{}_{}", e.output, e.input);
+        v.push(
+            Variable::real_parameter(
+                format!("time_scale_{tag}"),
+                element_vr(vr::TIME_SCALE, spec, i, j),
+                1.0,
+                format!("Time-constant scale of G({}, {})", e.output, e.input),
+            )
+            .min(1e-6),
+        );
+        v.push(Variable::real_parameter(
+            format!("gain_scale_{tag}"),
+            element_vr(vr::GAIN_SCALE, spec, i, j),
+            1.0,
+            format!("Gain scale of G({}, {})", e.output, e.input),
+        ));
+        v.push(
+            Variable::real_parameter(
+                format!("delay_{tag}"),
+                element_vr(vr::DELAY, spec, i, j),
+                e.delay,
+                format!("Dead time of G({}, {})", e.output, e.input),
+            )
+            .unit("s")
+            .min(0.0),
+        );
+    }
+    v
+}
+
+/// The spec-driven MIMO plant.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MimoSpecPlant {
+    simulation: MimoSimulation,
+    inputs: usize,
+    outputs: usize,
+}
+
+impl MimoSpecPlant {
+    fn plant_inputs(&self, values: &Values) -> Vec<f64> {
+        (0..self.inputs as u32)
+            .map(|j| values.real(vr::INPUT + j) + values.real(vr::PROCESS_DISTURBANCE + j))
+            .collect()
+    }
+}
+
+impl Model for MimoSpecPlant {
+    type Config = MimoPlantSpec;
+
+    fn info(spec: &MimoPlantSpec) -> ModelInfo {
+        ModelInfo {
+            name: spec.name.clone(),
+            identifier: spec.identifier(),
+            description: if spec.description.is_empty() {
+                format!("{}x{} transfer-function matrix plant", spec.outputs.len(), spec.inputs.len())
+            } else {
+                spec.description.clone()
+            },
+            thesis_section: spec.thesis.clone(),
+            documentation: format!(
+                "<p>{}&times;{} transfer-function matrix with a dead time per element (inputs {:?}, outputs {:?}). \
+                 Exact integration for inputs held over each step; every dead time exact for any step size. \
+                 Per element, <code>time_scale_*</code>, <code>gain_scale_*</code> and <code>delay_*</code> \
+                 perturb one element at a time.</p>",
+                spec.outputs.len(),
+                spec.inputs.len(),
+                spec.inputs,
+                spec.outputs
+            ),
+            default_experiment: (0.0, 1000.0, 0.1),
+        }
+    }
+
+    fn variables(spec: &MimoPlantSpec) -> Vec<Variable> {
+        variables(spec)
+    }
+
+    fn new(spec: &MimoPlantSpec, values: &Values) -> Result<Self, String> {
+        let matrix = spec.matrix(|i, j| {
+            let has = spec
+                .elements
+                .iter()
+                .any(|e| spec.position(e).ok() == Some((i, j)));
+            has.then(|| {
+                (
+                    values.real(element_vr(vr::TIME_SCALE, spec, i, j)),
+                    values.real(element_vr(vr::GAIN_SCALE, spec, i, j)),
+                    values.real(element_vr(vr::DELAY, spec, i, j)),
+                )
+            })
+        })?;
+        Ok(Self {
+            simulation: matrix.simulation().map_err(|e| e.to_string())?,
+            inputs: spec.inputs.len(),
+            outputs: spec.outputs.len(),
+        })
+    }
+
+    fn calculate_outputs(&self, t: f64, values: &mut Values) {
+        let process = self.simulation.outputs(t, &self.plant_inputs(values));
+        for (i, p) in process.iter().enumerate().take(self.outputs) {
+            let i = i as u32;
+            let y = p + values.real(vr::OUTPUT_DISTURBANCE + i);
+            values.set_real(vr::PROCESS + i, *p);
+            values.set_real(vr::OUTPUT + i, y);
+            values.set_real(vr::MEASURED + i, y + values.real(vr::NOISE + i));
+        }
+    }
+
+    fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<(), String> {
+        let u = self.plant_inputs(values);
+        self.simulation.step(t, h, &u);
+        Ok(())
+    }
+}

@@ -1,0 +1,183 @@
+//! Spec-driven MIMO plants (chapters 5-6) through the FMI boundary, against analytic step
+//! responses, with one-at-a-time element perturbations; bad MIMO specs are refused.
+
+use quell_package::{package_from_spec, SpecKind};
+use quell_tests::{open, root};
+use quell_validate::master::{Experiment, Master, Order, Recording, Trace, Value};
+use quell_validate::signal::Signal;
+
+fn step(k: f64, t: f64, theta: f64, time: f64) -> f64 {
+    if time > theta {
+        k * (1.0 - (-(time - theta) / t).exp())
+    } else {
+        0.0
+    }
+}
+
+fn run(
+    fmu: &str,
+    parameters: &[(&str, f64)],
+    inputs: &[(&str, f64)],
+    record: &[&str],
+    stop: f64,
+    h: f64,
+) -> Trace {
+    let f = open(fmu);
+    let mut m = Master::new(vec![("p".into(), &f)]);
+    for (name, v) in parameters {
+        m.parameter(&format!("p.{name}"), Value::Real(*v)).unwrap();
+    }
+    for (name, v) in inputs {
+        m.drive(&format!("p.{name}"), Signal::Constant { value: *v })
+            .unwrap();
+    }
+    for r in record {
+        m.record(&format!("p.{r}")).unwrap();
+    }
+    let e = Experiment {
+        start: 0.0,
+        stop,
+        step: h,
+        order: Order::GaussSeidel,
+        recording: Recording::AfterExchange,
+    };
+    m.run(&e).unwrap()
+}
+
+#[test]
+fn wood_berry_matches_its_transfer_functions_and_perturbations() {
+    let h = 0.35;
+    let t = run(
+        "WoodBerry.fmu",
+        &[],
+        &[("R", 1.0), ("d_S", 0.5)],
+        &["XD", "XB"],
+        70.0,
+        h,
+    );
+    let (time, xd, xb) = (
+        t.time(),
+        t.column("p.XD").unwrap(),
+        t.column("p.XB").unwrap(),
+    );
+    for k in 0..time.len() {
+        let want_xd = step(12.8, 16.7, 1.0, time[k]) + 0.5 * step(-18.9, 21.0, 3.0, time[k]);
+        let want_xb = step(6.6, 10.9, 7.0, time[k]) + 0.5 * step(-19.4, 14.4, 3.0, time[k]);
+        assert!(
+            (xd[k] - want_xd).abs() < 1e-9,
+            "X_D({}) = {} vs {want_xd}",
+            time[k],
+            xd[k]
+        );
+        assert!(
+            (xb[k] - want_xb).abs() < 1e-9,
+            "X_B({}) = {} vs {want_xb}",
+            time[k],
+            xb[k]
+        );
+    }
+    // One element perturbed: dead time of G(XB, R) 7 → 7.7 s, time constant of G(XD, R) +10 %.
+    let t = run(
+        "WoodBerry.fmu",
+        &[("delay_XB_R", 7.7), ("time_scale_XD_R", 1.1)],
+        &[("R", 1.0)],
+        &["XD", "XB"],
+        70.0,
+        h,
+    );
+    let (time, xd, xb) = (
+        t.time(),
+        t.column("p.XD").unwrap(),
+        t.column("p.XB").unwrap(),
+    );
+    for k in 0..time.len() {
+        assert!((xd[k] - step(12.8, 16.7 * 1.1, 1.0, time[k])).abs() < 1e-9);
+        assert!((xb[k] - step(6.6, 10.9, 7.7, time[k])).abs() < 1e-9);
+    }
+}
+
+#[test]
+fn every_thesis_mimo_plant_settles_on_its_steady_state_gains() {
+    for (fmu, gains) in [
+        ("FourTank.fmu", [[0.6, 0.41], [0.42, 0.56]]),
+        ("ShellHeavyOilReal.fmu", [[4.86, 1.416], [6.468, 4.676]]),
+        ("ShellHeavyOilModel.fmu", [[4.05, 1.77], [5.39, 5.72]]),
+        ("GrindingCircuitReal.fmu", [[-0.45, 0.06], [3.15, 1.05]]),
+        ("GrindingCircuitModel.fmu", [[-0.5, 0.057], [2.67, 0.91]]),
+    ] {
+        let f = open(fmu);
+        assert!(f.problems.is_empty(), "{fmu}: {:?}", f.problems);
+        for (j, u) in ["u1", "u2"].iter().enumerate() {
+            let t = run(fmu, &[], &[(u, 1.0)], &["y1", "y2"], 4000.0, 1.0);
+            for (i, y) in ["p.y1", "p.y2"].iter().enumerate() {
+                let last = *t.column(y).unwrap().last().unwrap();
+                assert!(
+                    (last - gains[i][j]).abs() < 1e-6,
+                    "{fmu}: {y} for {u} = {last}, gain {}",
+                    gains[i][j]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_grinding_circuit_shows_its_inverse_response() {
+    // G11 = −0.45 (−1.8 s + 1)/((0.9 s + 1)(17 s + 1)) e^{-9 s}: after the dead time the output
+    // first moves the wrong way (the right-half-plane zero) before settling at −0.45.
+    let t = run(
+        "GrindingCircuitReal.fmu",
+        &[],
+        &[("u1", 1.0)],
+        &["y1"],
+        120.0,
+        0.05,
+    );
+    let y1 = t.column("p.y1").unwrap();
+    let peak = y1.iter().cloned().fold(f64::MIN, f64::max);
+    assert!(peak > 0.005, "no inverse response: max {peak}");
+    assert!(
+        y1[(8.9 / 0.05) as usize].abs() < 1e-12,
+        "the dead time holds the output"
+    );
+}
+
+#[test]
+fn bad_mimo_specs_are_refused() {
+    let good = std::fs::read_to_string(root().join("plants/specs/wood_berry.toml")).unwrap();
+    let try_spec = |text: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("spec.toml");
+        std::fs::write(&path, text).unwrap();
+        match package_from_spec(
+            SpecKind::Plant,
+            &path,
+            &root().join("target/release"),
+            dir.path(),
+            None,
+        ) {
+            Ok(_) => "ok".to_string(),
+            Err(e) => e.to_string(),
+        }
+    };
+    assert_eq!(try_spec(&good), "ok");
+    for (text, reason) in [
+        (
+            good.replacen("input = \"R\"", "input = \"Q\"", 1),
+            "\"Q\" is not in inputs",
+        ),
+        (
+            good.replacen("input = \"S\"", "input = \"R\"", 1),
+            "given twice",
+        ),
+        (good.replace("XD", "d_R"), "used twice"),
+        (
+            good.replacen("den = [16.7, 1.0]", "den = [0.0]", 1),
+            "denominator is zero",
+        ),
+        (good.replacen("delay = 1.0", "delay = -1.0", 1), "delay"),
+    ] {
+        let e = try_spec(&text);
+        assert!(e.contains(reason), "expected \"{reason}\": {e}");
+    }
+}
