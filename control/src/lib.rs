@@ -10,6 +10,7 @@
 #![warn(missing_docs)]
 
 pub mod aadc;
+pub mod analysis;
 pub mod error;
 pub mod held;
 pub mod history;
