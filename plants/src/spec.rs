@@ -11,9 +11,11 @@
 //! delay = 1.0
 //! ```
 //!
-//! Signals as for [`crate::fopdt`]: y_process = G·(u + d1), y = y_process + d2,
-//! y_measured = y + n. Off-nominal runs use the parameters `time_scale` (every time constant
-//! of the rational part scaled: G(k·s)) and `gain_scale`.
+//! Signals as for [`crate::fopdt`]: y_process = G·(u + d1), y = y_process + F·d2,
+//! y_measured = y + n, where F is 1 or the optional `[output_disturbance]` filter (num, den),
+//! for plants whose measurement disturbance reaches the output through dynamics (§3.3's G_D).
+//! Off-nominal runs use the parameters `time_scale` (every time constant of the rational
+//! part scaled: G(k·s)) and `gain_scale`.
 
 use quell_control::held::HeldSystem;
 use quell_control::history::HeldHistory;
@@ -52,9 +54,23 @@ pub struct PlantSpec {
     pub thesis: String,
     /// The transfer function.
     pub model: ModelSpec,
+    /// Optional filter F through which d2 reaches the output (no dead time).
+    #[serde(default)]
+    pub output_disturbance: Option<ModelSpec>,
 }
 
 impl PlantSpec {
+    /// F, if given, checked.
+    pub fn disturbance_filter(&self) -> Result<Option<TransferFunction>, String> {
+        self.output_disturbance
+            .as_ref()
+            .map(|f| {
+                TransferFunction::new("output_disturbance", &f.num, &f.den, f.delay)
+                    .map_err(|e| e.to_string())
+            })
+            .transpose()
+    }
+
     /// The `modelIdentifier`.
     pub fn identifier(&self) -> String {
         self.identifier.clone().unwrap_or_else(|| {
@@ -111,6 +127,9 @@ impl Config for PlantSpec {
             return Err("name is empty".into());
         }
         spec.transfer_function(1.0, 1.0)?;
+        if spec.disturbance_filter()?.is_some_and(|f| f.delay != 0.0) {
+            return Err("output_disturbance: the filter takes no dead time".into());
+        }
         Ok(spec)
     }
 
@@ -165,7 +184,7 @@ impl Model for SisoSpecPlant {
             thesis_section: spec.thesis.clone(),
             documentation: format!(
                 "<p>Plant G(s) = num/den &middot; e<sup>-{} s</sup>, num = {:?}, den = {:?}; \
-                 y_process = G(u + d1), y = y_process + d2, y_measured = y + n. Exact integration for \
+                 y_process = G(u + d1), y = y_process + F d2 (F = 1 unless given), y_measured = y + n. Exact integration for \
                  inputs held over each step; <code>time_scale</code> k gives G(k s), \
                  <code>gain_scale</code> scales the gain.</p>",
                 spec.model.delay, spec.model.num, spec.model.den
@@ -195,9 +214,14 @@ impl Model for SisoSpecPlant {
                 0.0,
                 "Process disturbance, added to the plant input",
             ),
-            Variable::real_input("d2", vr::D2, 0.0, "Output (measurement) disturbance"),
+            Variable::real_input(
+                "d2",
+                vr::D2,
+                0.0,
+                "Output (measurement) disturbance, through F if given",
+            ),
             Variable::real_input("n", vr::N, 0.0, "Measurement noise, sensor only"),
-            Variable::real_output("y", vr::Y, "Plant output y_process + d2").depends_on(through),
+            Variable::real_output("y", vr::Y, "Plant output y_process + F d2").depends_on(through),
             Variable::real_output("y_measured", vr::Y_MEASURED, "Sensor reading y + n")
                 .depends_on(&measured),
             Variable::real_output("y_process", vr::Y_PROCESS, "Process output G(u + d1)")
@@ -215,41 +239,56 @@ impl Model for SisoSpecPlant {
 
     fn new(spec: &PlantSpec, values: &Values) -> Result<Self, String> {
         let g = spec.transfer_function(values.real(vr::TIME_SCALE), values.real(vr::GAIN_SCALE))?;
-        let mut net = NetworkBuilder::new(1);
-        let input = net.input(0);
+        let direct = g.delay == 0.0;
+        // Inputs: [v, d2] without dead time, else [d2] and the delayed v.
+        let mut net = NetworkBuilder::new(2);
+        let (v, d2) = if direct {
+            (net.input(0), net.input(1))
+        } else {
+            (net.input(1), net.input(0))
+        };
         let rational = TransferFunction {
             delay: 0.0,
             ..g.clone()
         };
-        let y = net.chain(&rational.cascade(), input);
-        let direct = g.delay == 0.0;
+        let y = net.chain(&rational.cascade(), v);
+        let disturbance = match spec.disturbance_filter()? {
+            Some(f) => net.chain(&f.cascade(), d2),
+            None => d2,
+        };
         let history = HeldHistory::new(g.delay, if direct { vec![] } else { vec![0.0] })
             .map_err(|e| e.to_string())?;
         Ok(Self {
-            system: HeldSystem::new(net.build(&[y]), usize::from(direct), history),
+            system: HeldSystem::new(
+                net.build(&[y, disturbance]),
+                if direct { 2 } else { 1 },
+                history,
+            ),
             direct,
         })
     }
 
     fn calculate_outputs(&self, t: f64, values: &mut Values) {
         let v = values.real(vr::U) + values.real(vr::D1);
-        let y_process = if self.direct {
-            self.system.outputs(t, &[v])[0]
+        let d2 = values.real(vr::D2);
+        let z = if self.direct {
+            self.system.outputs(t, &[v, d2])
         } else {
-            self.system.outputs(t, &[])[0]
+            self.system.outputs(t, &[d2])
         };
-        let y = y_process + values.real(vr::D2);
-        values.set_real(vr::Y_PROCESS, y_process);
+        let y = z[0] + z[1];
+        values.set_real(vr::Y_PROCESS, z[0]);
         values.set_real(vr::Y, y);
         values.set_real(vr::Y_MEASURED, y + values.real(vr::N));
     }
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<(), String> {
         let v = values.real(vr::U) + values.real(vr::D1);
+        let d2 = values.real(vr::D2);
         if self.direct {
-            self.system.step(t, h, &[v], &[]);
+            self.system.step(t, h, &[v, d2], &[]);
         } else {
-            self.system.step(t, h, &[], &[v]);
+            self.system.step(t, h, &[d2], &[v]);
         }
         Ok(())
     }

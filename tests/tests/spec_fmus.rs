@@ -147,14 +147,28 @@ fn bad_specs_are_refused_at_export_with_the_reason() {
 }
 
 #[test]
-fn test_problem_b_claims_hold() {
-    let s = Scenario::load(&root().join("validate/scenarios/test_problem_b_4_4.toml")).unwrap();
-    let fmus = s.import(&fmu_dir()).unwrap();
-    let results = s.run(&fmus).unwrap();
-    let claims = s.judge(&results);
-    assert_eq!(claims.len(), s.claims.len());
-    for c in claims {
-        println!("{}: {:?}", c.claim.text, c.values);
-        assert!(c.holds, "claim fails: {} {:?}", c.claim.text, c.values);
+fn every_thesis_claim_of_every_scenario_holds() {
+    // The main job's scenarios (§3.3, §4.3, §4.4, …): every claim is checked on our numbers.
+    let files = quell_validate::run::scenario_files(&root().join("validate/scenarios")).unwrap();
+    assert!(files.len() >= 3);
+    for file in files {
+        let s = Scenario::load(&file).unwrap();
+        let fmus = s.import(&fmu_dir()).unwrap();
+        let results = s.run(&fmus).unwrap();
+        let claims = s.judge(&results);
+        assert_eq!(
+            claims.len(),
+            s.claims.len(),
+            "{}: every claim has numbers",
+            s.name
+        );
+        for c in claims {
+            println!("{}: {}: {:?}", s.name, c.claim.text, c.values);
+            assert!(
+                c.holds,
+                "{}: claim fails: {} {:?}",
+                s.name, c.claim.text, c.values
+            );
+        }
     }
 }
