@@ -11,6 +11,7 @@
 
 pub mod aadc;
 pub mod analysis;
+pub mod decoupling;
 pub mod error;
 pub mod held;
 pub mod history;

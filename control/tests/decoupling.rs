@@ -1,0 +1,125 @@
+//! The direct-method decoupling IMC (§5.5.1) against the four-tank controllers the thesis
+//! prints in §5.5.1.2, and the decoupling it achieves.
+
+use num_complex::Complex64;
+use quell_control::decoupling::direct_2x2;
+use quell_control::tf::TransferFunction;
+use quell_control::tfm::TfMatrix;
+
+fn four_tank() -> TfMatrix {
+    let f = |k, t, d| Some(TransferFunction::fopdt(k, t, d).unwrap());
+    TfMatrix::new(vec![
+        vec![f(0.6, 256.0, 60.0), f(0.41, 256.0, 120.0)],
+        vec![f(0.42, 186.0, 120.0), f(0.56, 186.0, 60.0)],
+    ])
+    .unwrap()
+}
+
+fn grid() -> impl Iterator<Item = Complex64> {
+    (-40..=0).map(|k| Complex64::new(0.0, 10f64.powf(k as f64 / 10.0)))
+}
+
+/// The printed controllers with their printed constants (λ1 = 53, λ2 = 39).
+fn printed(i: usize, j: usize, s: Complex64, c: [f64; 4]) -> Complex64 {
+    let p = |t: f64| s * t + 1.0;
+    let d = |t: f64| (-s * t).exp();
+    match (i, j) {
+        (0, 0) => p(256.0) * p(30.0).powi(2) / (p(53.0).powi(3) * c[0]),
+        (1, 1) => p(186.0) * p(30.0).powi(2) / (p(39.0).powi(3) * c[1]),
+        (0, 1) => -c[2] * d(60.0) * p(186.0) * p(30.0).powi(2) / p(39.0).powi(3),
+        _ => -c[3] * d(60.0) * p(256.0) * p(30.0).powi(2) / p(53.0).powi(3),
+    }
+}
+
+#[test]
+fn four_tank_direct_method_controllers_of_section_5_5_1_2() {
+    let c = direct_2x2(&four_tank(), [53.0, 39.0]).unwrap();
+    // Printed constants: 0.2925, 0.2730, 2.5029, 2.5641, rounded to 4-5 digits. With the
+    // exact values (k1 Δ, k4 Δ, k2/(k1 k4 Δ), k3/(k1 k4 Δ), Δ = 0.4875) the responses agree to
+    // 1e-9; with the printed ones to their rounding (< 1e-4 relative).
+    let delta: f64 = 1.0 - 0.41 * 0.42 / (0.6 * 0.56);
+    assert!((delta - 0.4875).abs() < 1e-12);
+    let exact = [
+        0.6 * delta,
+        0.56 * delta,
+        0.41 / (0.6 * 0.56 * delta),
+        0.42 / (0.6 * 0.56 * delta),
+    ];
+    let rounded = [0.2925, 0.2730, 2.5029, 2.5641];
+    for s in grid() {
+        for (i, j) in [(0, 0), (0, 1), (1, 0), (1, 1)] {
+            let ours = c.element(i, j).unwrap().eval(s);
+            let e = (ours - printed(i, j, s, exact)).norm() / ours.norm();
+            assert!(
+                e < 1e-9,
+                "C{}{} at ω = {}: relative error {e:e}",
+                i + 1,
+                j + 1,
+                s.im
+            );
+            let r = (ours - printed(i, j, s, rounded)).norm() / ours.norm();
+            assert!(
+                r < 1e-4,
+                "C{}{} vs the printed constants: {r:e}",
+                i + 1,
+                j + 1
+            );
+        }
+    }
+}
+
+#[test]
+fn the_product_g_c_is_diagonal_at_low_frequency() {
+    // G·C = diag at s → 0: the (1 + sT/2)² approximation of e^{+sT} is exact there.
+    let g = four_tank();
+    let c = direct_2x2(&g, [53.0, 39.0]).unwrap();
+    for w in [1e-5, 1e-4] {
+        let s = Complex64::new(0.0, w);
+        let gc = g.eval(s) * c.eval(s);
+        assert!(
+            (gc[(0, 0)] - 1.0).norm() < 0.02 && (gc[(1, 1)] - 1.0).norm() < 0.02,
+            "{gc}"
+        );
+        assert!(
+            gc[(0, 1)].norm() < 1e-9 && gc[(1, 0)].norm() < 1e-9,
+            "off-diagonal {gc}"
+        );
+    }
+}
+
+#[test]
+fn non_causal_pairings_and_non_fopdt_elements_are_refused() {
+    let f = |k, t, d| Some(TransferFunction::fopdt(k, t, d).unwrap());
+    let swapped = TfMatrix::new(vec![
+        vec![f(0.6, 256.0, 120.0), f(0.41, 256.0, 60.0)],
+        vec![f(0.42, 186.0, 120.0), f(0.56, 186.0, 60.0)],
+    ])
+    .unwrap();
+    let e = direct_2x2(&swapped, [53.0, 39.0]).unwrap_err();
+    assert!(
+        e.to_string().contains("C12") && e.to_string().contains("negative dead time"),
+        "{e}"
+    );
+    let second_order = TfMatrix::new(vec![
+        vec![
+            Some(TransferFunction::new("g", &[1.0], &[1.0, 2.0, 1.0], 0.0).unwrap()),
+            f(0.41, 256.0, 120.0),
+        ],
+        vec![f(0.42, 186.0, 120.0), f(0.56, 186.0, 60.0)],
+    ])
+    .unwrap();
+    assert!(direct_2x2(&second_order, [53.0, 39.0])
+        .unwrap_err()
+        .to_string()
+        .contains("G11"));
+    let singular = TfMatrix::new(vec![
+        vec![f(1.0, 1.0, 0.0), f(1.0, 1.0, 0.0)],
+        vec![f(1.0, 1.0, 0.0), f(1.0, 1.0, 0.0)],
+    ])
+    .unwrap();
+    assert!(direct_2x2(&singular, [1.0, 1.0])
+        .unwrap_err()
+        .to_string()
+        .contains("singular"));
+    assert!(direct_2x2(&four_tank(), [0.0, 39.0]).is_err());
+}
