@@ -16,6 +16,7 @@ pub mod error;
 pub mod held;
 pub mod history;
 pub mod imc;
+pub mod mimo_imc;
 pub mod network;
 pub mod propagate;
 pub mod roots;

@@ -123,3 +123,33 @@ fn non_causal_pairings_and_non_fopdt_elements_are_refused() {
         .contains("singular"));
     assert!(direct_2x2(&four_tank(), [0.0, 39.0]).is_err());
 }
+
+#[test]
+fn four_tank_closed_loop_tracks_and_decouples() {
+    // Model-matched four-tank with the direct-method controller, setpoint step on loop 1 at
+    // t = 0 and on loop 2 at t = 1500 s: each output follows its setpoint; the coupling into
+    // the other loop stays small (the direct method's purpose).
+    use quell_control::mimo_imc::MimoImc;
+    let g = four_tank();
+    let c = direct_2x2(&g, [53.0, 39.0]).unwrap();
+    let mut controller = MimoImc::new(&c, &g).unwrap();
+    let mut plant = g.simulation().unwrap();
+    let h = 0.5;
+    let (mut peak_cross, mut y_end) = (0.0f64, vec![0.0; 2]);
+    for n in 0..6000 {
+        let t = n as f64 * h;
+        let r = [1.0, if t >= 1500.0 { 1.0 } else { 0.0 }];
+        // Every element has a dead time: the outputs at t do not depend on the input at t.
+        let y = plant.outputs(t, &[0.0, 0.0]);
+        let u = controller.outputs(t, &r, &y).u;
+        if t < 1500.0 {
+            peak_cross = peak_cross.max(y[1].abs());
+        }
+        y_end = y.clone();
+        controller.step(t, h, &r, &y);
+        plant.step(t, h, &u);
+    }
+    println!("y(3000) = {y_end:?}, peak of y2 during the step on loop 1: {peak_cross}");
+    assert!((y_end[0] - 1.0).abs() < 1e-3 && (y_end[1] - 1.0).abs() < 1e-3, "{y_end:?}");
+    assert!(peak_cross < 0.1, "loop 2 moved by {peak_cross} for a unit step on loop 1");
+}
