@@ -66,15 +66,27 @@ impl MimoImc {
             }
         }
         let model_delays = distinct(model_elements.iter().map(|(_, _, g)| g.delay).collect());
-        let controller_delays = distinct(controller_elements.iter().map(|(_, _, g)| g.delay).filter(|d| *d > 0.0).collect());
+        let controller_delays = distinct(
+            controller_elements
+                .iter()
+                .map(|(_, _, g)| g.delay)
+                .filter(|d| *d > 0.0)
+                .collect(),
+        );
         let groups = model_delays.len() + controller_delays.len();
         let mut net = NetworkBuilder::new(2 * n + n * groups);
         let channel = |group: usize, k: usize| 2 * n + n * group + k;
         // Internal model: ŷ_i = Σ_j G_m,ij · u_j(t − θ_ij).
         let mut y_model = vec![Signal::zero(); n];
         for (i, j, g) in &model_elements {
-            let group = model_delays.iter().position(|d| *d == g.delay).expect("listed");
-            let rational = TransferFunction { delay: 0.0, ..g.clone() };
+            let group = model_delays
+                .iter()
+                .position(|d| *d == g.delay)
+                .expect("listed");
+            let rational = TransferFunction {
+                delay: 0.0,
+                ..g.clone()
+            };
             let out = net.chain(&rational.cascade(), net.input(channel(group, *j)));
             y_model[*i] = y_model[*i].clone() + out;
         }
@@ -87,7 +99,10 @@ impl MimoImc {
                 Some(k) => net.input(channel(model_delays.len() + k, *j)),
                 None => e[*j].clone(),
             };
-            let rational = TransferFunction { delay: 0.0, ..g.clone() };
+            let rational = TransferFunction {
+                delay: 0.0,
+                ..g.clone()
+            };
             let out = net.chain(&rational.cascade(), input);
             u[*i] = u[*i].clone() + out;
         }
@@ -123,7 +138,13 @@ impl MimoImc {
         let entering: Vec<&[f64]> = self
             .delays_u
             .iter()
-            .map(|is_u| if *is_u { out.u.as_slice() } else { out.e.as_slice() })
+            .map(|is_u| {
+                if *is_u {
+                    out.u.as_slice()
+                } else {
+                    out.e.as_slice()
+                }
+            })
             .collect();
         self.system.step_groups(t, h, &w, &entering);
     }

@@ -5,7 +5,7 @@ use crate::error::DesignError;
 use crate::held::HeldSystem;
 use crate::history::HeldHistory;
 use crate::network::{NetworkBuilder, Signal};
-use crate::tf::TransferFunction;
+use crate::tf::{poly_mul, TransferFunction};
 use nalgebra::DMatrix;
 use num_complex::Complex64;
 use serde::{Deserialize, Serialize};
@@ -118,5 +118,110 @@ impl MimoSimulation {
     pub fn step(&mut self, t: f64, h: f64, u: &[f64]) {
         let entering: Vec<&[f64]> = (0..self.groups).map(|_| u).collect();
         self.system.step_groups(t, h, u, &entering);
+    }
+}
+
+/// A polynomial, written out or as a product of factors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(untagged)]
+pub enum Polynomial {
+    /// Coefficients, highest power first.
+    Coefficients(Vec<f64>),
+    /// Factors to multiply.
+    Factors(Vec<Vec<f64>>),
+}
+
+impl Polynomial {
+    /// The coefficients.
+    pub fn expand(&self) -> Vec<f64> {
+        match self {
+            Polynomial::Coefficients(c) => c.clone(),
+            Polynomial::Factors(f) => f.iter().fold(vec![1.0], |acc, x| poly_mul(&acc, x)),
+        }
+    }
+}
+
+/// One element of the matrix.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ElementSpec {
+    /// Output (row) name.
+    pub output: String,
+    /// Input (column) name.
+    pub input: String,
+    /// Gain multiplying num/den.
+    #[serde(default = "one")]
+    pub gain: f64,
+    /// Numerator.
+    pub num: Polynomial,
+    /// Denominator.
+    pub den: Polynomial,
+    /// Dead time in s.
+    #[serde(default)]
+    pub delay: f64,
+}
+
+fn one() -> f64 {
+    1.0
+}
+
+impl ElementSpec {
+    /// (row, column) of the element among `outputs` × `inputs`.
+    pub fn position(
+        &self,
+        outputs: &[String],
+        inputs: &[String],
+    ) -> Result<(usize, usize), String> {
+        let i = outputs
+            .iter()
+            .position(|o| *o == self.output)
+            .ok_or_else(|| format!("element output \"{}\" is not in outputs", self.output))?;
+        let j = inputs
+            .iter()
+            .position(|o| *o == self.input)
+            .ok_or_else(|| format!("element input \"{}\" is not in inputs", self.input))?;
+        Ok((i, j))
+    }
+}
+
+/// Per-element perturbation: time scale k (G(k s)), gain scale, dead time.
+pub type Perturbation = (f64, f64, f64);
+
+impl TfMatrix {
+    /// The matrix over named `outputs` × `inputs` from element specs (missing elements are
+    /// zero); `perturb(i, j)` may replace an element's time scale, gain scale and delay.
+    pub fn from_elements(
+        outputs: &[String],
+        inputs: &[String],
+        elements: &[ElementSpec],
+        perturb: impl Fn(usize, usize) -> Option<Perturbation>,
+    ) -> Result<TfMatrix, String> {
+        let mut rows = vec![vec![None; inputs.len()]; outputs.len()];
+        for e in elements {
+            let (i, j) = e.position(outputs, inputs)?;
+            if rows[i][j].is_some() {
+                return Err(format!(
+                    "element ({}, {}) is given twice",
+                    e.output, e.input
+                ));
+            }
+            let (k, g, delay) = perturb(i, j).unwrap_or((1.0, 1.0, e.delay));
+            let scale = |p: &[f64]| -> Vec<f64> {
+                let n = p.len();
+                p.iter()
+                    .enumerate()
+                    .map(|(idx, c)| c * k.powi((n - 1 - idx) as i32))
+                    .collect()
+            };
+            let num: Vec<f64> = scale(&e.num.expand())
+                .iter()
+                .map(|c| c * e.gain * g)
+                .collect();
+            let element = format!("G({}, {})", e.output, e.input);
+            let tf = TransferFunction::new(&element, &num, &scale(&e.den.expand()), delay)
+                .map_err(|x| x.to_string())?;
+            rows[i][j] = Some(tf);
+        }
+        TfMatrix::new(rows).map_err(|e| e.to_string())
     }
 }

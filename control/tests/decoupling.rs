@@ -150,6 +150,12 @@ fn four_tank_closed_loop_tracks_and_decouples() {
         plant.step(t, h, &u);
     }
     println!("y(3000) = {y_end:?}, peak of y2 during the step on loop 1: {peak_cross}");
-    assert!((y_end[0] - 1.0).abs() < 1e-3 && (y_end[1] - 1.0).abs() < 1e-3, "{y_end:?}");
-    assert!(peak_cross < 0.1, "loop 2 moved by {peak_cross} for a unit step on loop 1");
+    assert!(
+        (y_end[0] - 1.0).abs() < 1e-3 && (y_end[1] - 1.0).abs() < 1e-3,
+        "{y_end:?}"
+    );
+    assert!(
+        peak_cross < 0.1,
+        "loop 2 moved by {peak_cross} for a unit step on loop 1"
+    );
 }

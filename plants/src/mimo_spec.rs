@@ -22,54 +22,9 @@
 //! `gain_scale_<output>_<input>` and `delay_<output>_<input>` give the one-at-a-time
 //! robustness runs of the thesis.
 
-use quell_control::tf::{poly_mul, TransferFunction};
-use quell_control::tfm::{MimoSimulation, TfMatrix};
+use quell_control::tfm::{ElementSpec, MimoSimulation, Perturbation, TfMatrix};
 use quell_fmu::{Config, Model, ModelInfo, Values, Variable};
 use serde::{Deserialize, Serialize};
-
-/// A polynomial, written out or as a product of factors.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
-pub enum Polynomial {
-    /// Coefficients, highest power first.
-    Coefficients(Vec<f64>),
-    /// Factors to multiply.
-    Factors(Vec<Vec<f64>>),
-}
-
-impl Polynomial {
-    /// The coefficients.
-    pub fn expand(&self) -> Vec<f64> {
-        match self {
-            Polynomial::Coefficients(c) => c.clone(),
-            Polynomial::Factors(f) => f.iter().fold(vec![1.0], |acc, x| poly_mul(&acc, x)),
-        }
-    }
-}
-
-/// One element of the matrix.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ElementSpec {
-    /// Output (row) name.
-    pub output: String,
-    /// Input (column) name.
-    pub input: String,
-    /// Gain multiplying num/den.
-    #[serde(default = "one")]
-    pub gain: f64,
-    /// Numerator.
-    pub num: Polynomial,
-    /// Denominator.
-    pub den: Polynomial,
-    /// Dead time in s.
-    #[serde(default)]
-    pub delay: f64,
-}
-
-fn one() -> f64 {
-    1.0
-}
 
 /// A MIMO plant spec.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -94,9 +49,6 @@ pub struct MimoPlantSpec {
     pub elements: Vec<ElementSpec>,
 }
 
-/// Per-element perturbation: time scale, gain scale, dead time.
-type Perturbation = (f64, f64, f64);
-
 impl MimoPlantSpec {
     /// The `modelIdentifier`.
     pub fn identifier(&self) -> String {
@@ -117,17 +69,7 @@ impl MimoPlantSpec {
     }
 
     fn position(&self, e: &ElementSpec) -> Result<(usize, usize), String> {
-        let i = self
-            .outputs
-            .iter()
-            .position(|o| *o == e.output)
-            .ok_or_else(|| format!("element output \"{}\" is not in outputs", e.output))?;
-        let j = self
-            .inputs
-            .iter()
-            .position(|o| *o == e.input)
-            .ok_or_else(|| format!("element input \"{}\" is not in inputs", e.input))?;
-        Ok((i, j))
+        e.position(&self.outputs, &self.inputs)
     }
 
     /// The matrix with per-element perturbations `perturb(i, j)`.
@@ -135,33 +77,7 @@ impl MimoPlantSpec {
         &self,
         perturb: impl Fn(usize, usize) -> Option<Perturbation>,
     ) -> Result<TfMatrix, String> {
-        let mut rows = vec![vec![None; self.inputs.len()]; self.outputs.len()];
-        for e in &self.elements {
-            let (i, j) = self.position(e)?;
-            if rows[i][j].is_some() {
-                return Err(format!(
-                    "element ({}, {}) is given twice",
-                    e.output, e.input
-                ));
-            }
-            let (k, g, delay) = perturb(i, j).unwrap_or((1.0, 1.0, e.delay));
-            let scale = |p: &[f64]| -> Vec<f64> {
-                let n = p.len();
-                p.iter()
-                    .enumerate()
-                    .map(|(idx, c)| c * k.powi((n - 1 - idx) as i32))
-                    .collect()
-            };
-            let num: Vec<f64> = scale(&e.num.expand())
-                .iter()
-                .map(|c| c * e.gain * g)
-                .collect();
-            let element = format!("G({}, {})", e.output, e.input);
-            let tf = TransferFunction::new(&element, &num, &scale(&e.den.expand()), delay)
-                .map_err(|x| x.to_string())?;
-            rows[i][j] = Some(tf);
-        }
-        TfMatrix::new(rows).map_err(|e| e.to_string())
+        TfMatrix::from_elements(&self.outputs, &self.inputs, &self.elements, perturb)
     }
 
     fn check(&self) -> Result<(), String> {

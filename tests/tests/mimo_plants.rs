@@ -181,3 +181,63 @@ fn bad_mimo_specs_are_refused() {
         assert!(e.contains(reason), "expected \"{reason}\": {e}");
     }
 }
+
+#[test]
+fn the_direct_method_fmu_decouples_the_four_tank() {
+    use quell_validate::scenario::Scenario;
+    let s = Scenario::load(&root().join("validate/scenarios/four_tank_5_5_1.toml")).unwrap();
+    let fmus = s.import(&quell_tests::fmu_dir()).unwrap();
+    let r = s
+        .run_case(s.case("direct_r1").unwrap(), &fmus, None)
+        .unwrap();
+    let (y1, y2) = (
+        r.trace.column("plant.y1").unwrap(),
+        r.trace.column("plant.y2").unwrap(),
+    );
+    let coupling = y2.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    println!("y1(1500) = {}, peak |y2| = {coupling}", y1[y1.len() - 1]);
+    assert!((y1[y1.len() - 1] - 1.0).abs() < 1e-3);
+    assert!(coupling < 0.01, "a unit step on r1 moves y2 by {coupling}");
+}
+
+#[test]
+fn bad_mimo_controller_specs_are_refused() {
+    let good = std::fs::read_to_string(root().join("fmu/specs/four_tank_direct.toml")).unwrap();
+    let try_spec = |text: &str| {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("spec.toml");
+        std::fs::write(&path, text).unwrap();
+        match package_from_spec(
+            SpecKind::Controller,
+            &path,
+            &root().join("target/release"),
+            dir.path(),
+            None,
+        ) {
+            Ok(_) => "ok".to_string(),
+            Err(e) => e.to_string(),
+        }
+    };
+    assert_eq!(try_spec(&good), "ok");
+    for (text, reason) in [
+        (
+            good.replace("lambda = [53.0, 39.0]", "lambda = [53.0]"),
+            "two lambda",
+        ),
+        (
+            good.replace("delay = 120.0", "delay = 30.0"),
+            "negative dead time",
+        ),
+        (
+            good.replace("kind = \"decoupling-direct\"", "kind = \"imc-matrix\""),
+            "needs [[controller]]",
+        ),
+        (
+            good.replace("outputs = [\"y1\", \"y2\"]", "outputs = [\"y1\"]"),
+            "equal number",
+        ),
+    ] {
+        let e = try_spec(&text);
+        assert!(e.contains(reason), "expected \"{reason}\": {e}");
+    }
+}

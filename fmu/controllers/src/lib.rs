@@ -4,7 +4,9 @@
 #![warn(missing_docs)]
 
 pub mod fopdt_imc_mdob;
+pub mod mimo_spec;
 pub mod spec;
 
 pub use fopdt_imc_mdob::FopdtImcMdob;
+pub use mimo_spec::{MimoControllerSpec, MimoSpecController};
 pub use spec::{ControllerSpec, SisoSpecController};

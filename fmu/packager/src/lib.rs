@@ -3,7 +3,7 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
-use quell_controllers::SisoSpecController;
+use quell_controllers::{MimoSpecController, SisoSpecController};
 use quell_fmu::package::{package_model, PackageError};
 use quell_fmu::{Config, Model};
 use quell_plants::{MimoSpecPlant, SisoSpecPlant};
@@ -71,13 +71,30 @@ pub fn package_from_spec(
     date: Option<String>,
 ) -> Result<PathBuf, Error> {
     match kind {
-        SpecKind::Controller => package_spec::<SisoSpecController>(
-            spec,
-            "quell_siso_controller",
-            binary_dir,
-            out_dir,
-            date,
-        ),
+        SpecKind::Controller => {
+            let text = std::fs::read_to_string(spec)
+                .map_err(|e| Error::Spec(spec.to_path_buf(), e.to_string()))?;
+            let mimo = text
+                .parse::<toml::Table>()
+                .is_ok_and(|t| t.get("model").is_some_and(toml::Value::is_array));
+            if mimo {
+                package_spec::<MimoSpecController>(
+                    spec,
+                    "quell_mimo_controller",
+                    binary_dir,
+                    out_dir,
+                    date,
+                )
+            } else {
+                package_spec::<SisoSpecController>(
+                    spec,
+                    "quell_siso_controller",
+                    binary_dir,
+                    out_dir,
+                    date,
+                )
+            }
+        }
         SpecKind::Plant => {
             let text = std::fs::read_to_string(spec)
                 .map_err(|e| Error::Spec(spec.to_path_buf(), e.to_string()))?;

@@ -1,0 +1,286 @@
+//! MIMO IMC controller FMUs from a declarative spec (thesis chapter 5): the model matrix G_m
+//! and either the decoupling design Quell computes (`decoupling-direct`, §5.5.1) or a given
+//! controller matrix (`imc-matrix`, e.g. a predecessor's printed controller).
+//!
+//! ```toml
+//! kind = "decoupling-direct"          # or "imc-matrix"
+//! name = "FourTankDirect"
+//! inputs = ["u1", "u2"]               # plant inputs (the controller's outputs)
+//! outputs = ["y1", "y2"]              # plant outputs (the controller's measurements)
+//! lambda = [53.0, 39.0]               # decoupling-direct: filter time constant per loop
+//! [[model]]                           # G_m elements, as in plant specs
+//! output = "y1"
+//! input = "u1"
+//! gain = 0.6
+//! num = [1.0]
+//! den = [256.0, 1.0]
+//! delay = 60.0
+//! [[controller]]                      # imc-matrix: C elements, u ← e of an output
+//! output = "u1"                       # the plant input the element drives
+//! input = "y1"                        # the output whose IMC error it takes
+//! …
+//! ```
+//!
+//! The FMU's inputs are `r_<output>` and `<output>`; its outputs `<input>` (u) and
+//! `e_<output>` (the IMC errors r − y + G_m u). The filter time constants of
+//! `decoupling-direct` are the parameters `lambda_<output>`.
+
+use quell_control::decoupling::direct_2x2;
+use quell_control::mimo_imc::MimoImc;
+use quell_control::tfm::{ElementSpec, TfMatrix};
+use quell_fmu::{Config, Model, ModelInfo, Values, Variable};
+use serde::{Deserialize, Serialize};
+
+/// The MIMO controller kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum MimoKind {
+    /// The direct decoupling design of §5.5.1 (2×2 FOPDT models).
+    DecouplingDirect,
+    /// A controller matrix given in the spec.
+    ImcMatrix,
+}
+
+/// A MIMO controller spec (see the module documentation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MimoControllerSpec {
+    /// Kind.
+    pub kind: MimoKind,
+    /// FMU name.
+    pub name: String,
+    /// `modelIdentifier` (default: "quell_" and the lower-case name).
+    #[serde(default)]
+    pub identifier: Option<String>,
+    /// One-line description.
+    #[serde(default)]
+    pub description: String,
+    /// Thesis section.
+    #[serde(default)]
+    pub thesis: String,
+    /// Plant input names.
+    pub inputs: Vec<String>,
+    /// Plant output names.
+    pub outputs: Vec<String>,
+    /// Filter time constants per loop (decoupling-direct).
+    #[serde(default)]
+    pub lambda: Vec<f64>,
+    /// Model elements.
+    pub model: Vec<ElementSpec>,
+    /// Controller elements (imc-matrix).
+    #[serde(default)]
+    pub controller: Vec<ElementSpec>,
+}
+
+impl MimoControllerSpec {
+    /// The `modelIdentifier`.
+    pub fn identifier(&self) -> String {
+        self.identifier
+            .clone()
+            .unwrap_or_else(|| crate::spec::identifier_for(&self.name))
+    }
+
+    /// The model matrix.
+    pub fn model_matrix(&self) -> Result<TfMatrix, String> {
+        TfMatrix::from_elements(&self.outputs, &self.inputs, &self.model, |_, _| None)
+    }
+
+    /// The controller matrix for filter time constants `lambda`.
+    pub fn controller_matrix(&self, lambda: &[f64]) -> Result<TfMatrix, String> {
+        match self.kind {
+            MimoKind::DecouplingDirect => {
+                let l: [f64; 2] = lambda.try_into().map_err(|_| {
+                    format!(
+                        "decoupling-direct needs two lambda values, got {}",
+                        lambda.len()
+                    )
+                })?;
+                direct_2x2(&self.model_matrix()?, l).map_err(|e| e.to_string())
+            }
+            MimoKind::ImcMatrix => {
+                TfMatrix::from_elements(&self.inputs, &self.outputs, &self.controller, |_, _| None)
+            }
+        }
+    }
+
+    fn check(&self) -> Result<(), String> {
+        if self.name.trim().is_empty() {
+            return Err("name is empty".into());
+        }
+        if self.inputs.len() != self.outputs.len() || self.inputs.is_empty() {
+            return Err(
+                "inputs and outputs must be non-empty and of equal number (square systems)".into(),
+            );
+        }
+        if self.kind == MimoKind::ImcMatrix && self.controller.is_empty() {
+            return Err("imc-matrix needs [[controller]] elements".into());
+        }
+        let mut names: Vec<String> = Vec::new();
+        for v in variables(self) {
+            if names.contains(&v.name) {
+                return Err(format!("the name \"{}\" is used twice", v.name));
+            }
+            names.push(v.name);
+        }
+        let c = self.controller_matrix(&self.lambda)?;
+        MimoImc::new(&c, &self.model_matrix()?).map_err(|e| e.to_string())?;
+        Ok(())
+    }
+}
+
+impl Config for MimoControllerSpec {
+    const FILE: Option<&'static str> = Some("spec.toml");
+
+    fn parse(text: &str) -> Result<Self, String> {
+        let spec: MimoControllerSpec = toml::from_str(text).map_err(|e| e.to_string())?;
+        spec.check()?;
+        Ok(spec)
+    }
+
+    fn fixed() -> Option<Self> {
+        None
+    }
+}
+
+mod vr {
+    pub const SETPOINT: u32 = 0;
+    pub const MEASUREMENT: u32 = 100;
+    pub const OUTPUT: u32 = 200;
+    pub const ERROR: u32 = 300;
+    pub const LAMBDA: u32 = 400;
+}
+
+fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
+    let mut v = Vec::new();
+    let mut all_inputs: Vec<String> = Vec::new();
+    for (i, y) in spec.outputs.iter().enumerate() {
+        v.push(Variable::real_input(
+            format!("r_{y}"),
+            vr::SETPOINT + i as u32,
+            0.0,
+            format!("Setpoint of {y}"),
+        ));
+        all_inputs.push(format!("r_{y}"));
+    }
+    for (i, y) in spec.outputs.iter().enumerate() {
+        v.push(Variable::real_input(
+            y.clone(),
+            vr::MEASUREMENT + i as u32,
+            0.0,
+            format!("Measured {y}"),
+        ));
+        all_inputs.push(y.clone());
+    }
+    let deps: Vec<&str> = all_inputs.iter().map(String::as_str).collect();
+    for (j, u) in spec.inputs.iter().enumerate() {
+        v.push(
+            Variable::real_output(u.clone(), vr::OUTPUT + j as u32, format!("Plant input {u}"))
+                .depends_on(&deps),
+        );
+    }
+    for (i, y) in spec.outputs.iter().enumerate() {
+        v.push(
+            Variable::real_output(
+                format!("e_{y}"),
+                vr::ERROR + i as u32,
+                format!("IMC error r_{y} - {y} + (G_m u)_{y}"),
+            )
+            .depends_on(&deps),
+        );
+    }
+    if spec.kind == MimoKind::DecouplingDirect {
+        for (i, (y, l)) in spec.outputs.iter().zip(&spec.lambda).enumerate() {
+            v.push(
+                Variable::real_parameter(
+                    format!("lambda_{y}"),
+                    vr::LAMBDA + i as u32,
+                    *l,
+                    format!("Filter time constant of loop {y}"),
+                )
+                .unit("s")
+                .min(1e-9),
+            );
+        }
+    }
+    v
+}
+
+/// The spec-driven MIMO IMC controller.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MimoSpecController {
+    imc: MimoImc,
+    n: usize,
+}
+
+impl MimoSpecController {
+    fn signals(&self, values: &Values) -> (Vec<f64>, Vec<f64>) {
+        let r = (0..self.n as u32)
+            .map(|i| values.real(vr::SETPOINT + i))
+            .collect();
+        let y = (0..self.n as u32)
+            .map(|i| values.real(vr::MEASUREMENT + i))
+            .collect();
+        (r, y)
+    }
+}
+
+impl Model for MimoSpecController {
+    type Config = MimoControllerSpec;
+
+    fn info(spec: &MimoControllerSpec) -> ModelInfo {
+        ModelInfo {
+            name: spec.name.clone(),
+            identifier: spec.identifier(),
+            description: if spec.description.is_empty() {
+                format!("{}x{} IMC ({:?})", spec.outputs.len(), spec.inputs.len(), spec.kind)
+            } else {
+                spec.description.clone()
+            },
+            thesis_section: spec.thesis.clone(),
+            documentation: format!(
+                "<p>MIMO IMC in unity-feedback form, u = C (r &minus; y + G<sub>m</sub> u), kind {:?}. \
+                 Inputs r_&lt;output&gt; and &lt;output&gt; for outputs {:?}; outputs the plant inputs {:?} \
+                 and the IMC errors e_&lt;output&gt;. Model dead times act exactly on the held u; \
+                 controller dead times hold the error at each communication point.</p>",
+                spec.kind, spec.outputs, spec.inputs
+            ),
+            default_experiment: (0.0, 1000.0, 0.1),
+        }
+    }
+
+    fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
+        variables(spec)
+    }
+
+    fn new(spec: &MimoControllerSpec, values: &Values) -> Result<Self, String> {
+        let lambda: Vec<f64> = match spec.kind {
+            MimoKind::DecouplingDirect => (0..spec.lambda.len() as u32)
+                .map(|i| values.real(vr::LAMBDA + i))
+                .collect(),
+            MimoKind::ImcMatrix => Vec::new(),
+        };
+        let c = spec.controller_matrix(&lambda)?;
+        let imc = MimoImc::new(&c, &spec.model_matrix()?).map_err(|e| e.to_string())?;
+        Ok(Self {
+            imc,
+            n: spec.outputs.len(),
+        })
+    }
+
+    fn calculate_outputs(&self, t: f64, values: &mut Values) {
+        let (r, y) = self.signals(values);
+        let out = self.imc.outputs(t, &r, &y);
+        for (j, u) in out.u.iter().enumerate() {
+            values.set_real(vr::OUTPUT + j as u32, *u);
+        }
+        for (i, e) in out.e.iter().enumerate() {
+            values.set_real(vr::ERROR + i as u32, *e);
+        }
+    }
+
+    fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<(), String> {
+        let (r, y) = self.signals(values);
+        self.imc.step(t, h, &r, &y);
+        Ok(())
+    }
+}
