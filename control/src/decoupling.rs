@@ -1,4 +1,5 @@
-//! Decoupling IMC for 2×2 plants with time delay: the direct method of Dasgupta §5.5.1.
+//! Decoupling IMC for 2×2 plants with time delay: the direct method of Dasgupta §5.5.1 and
+//! the inverted decoupling of §5.5.2.
 //!
 //! For G = [G11 G12; G21 G22] the decoupling conditions G11 C12 + G12 C22 = 0 and
 //! G21 C11 + G22 C21 = 0 with G·C = I give (eqs. 5.5.6-5.5.9)
@@ -151,4 +152,105 @@ pub fn direct_2x2(g: &TfMatrix, lambda: [f64; 2]) -> Result<TfMatrix, DesignErro
         dead_time("C21", g21.delay - g22.delay)?,
     )?;
     TfMatrix::new(vec![vec![Some(c11), Some(c12)], vec![Some(c21), Some(c22)]])
+}
+
+/// The inverted decoupling controller of §5.5.2 (eqs. 5.5.14-5.5.27), realized as
+/// u1 = c11 (e1 + c12 u2), u2 = c22 (e2 + c21 u1) (Fig. 5.5.16B).
+#[derive(Debug, Clone, PartialEq)]
+pub struct InvertedDecoupler {
+    /// c11 = (τ1 s + 1)/(k1 (λ1 s + 1)): the invertible part of G11 with its filter.
+    pub c11: TransferFunction,
+    /// c22 = (τ4 s + 1)/(k4 (λ2 s + 1)).
+    pub c22: TransferFunction,
+    /// c12 with c11·c12 = −G12/G11 (eq. 5.5.22): −k2 (λ1 s + 1) e^{-(T2 − T1)s}/(k1 … ) reduced.
+    pub c12: TransferFunction,
+    /// c21 with c22·c21 = −G21/G22 (eq. 5.5.23).
+    pub c21: TransferFunction,
+}
+
+impl InvertedDecoupler {
+    /// The controller in the form u = C e + K u of [`crate::mimo_imc::MimoImc`]:
+    /// C = diag(c11, c22) and K = [0 c11 c12; c22 c21 0].
+    pub fn matrices(&self) -> Result<(TfMatrix, TfMatrix), DesignError> {
+        let c = TfMatrix::new(vec![
+            vec![Some(self.c11.clone()), None],
+            vec![None, Some(self.c22.clone())],
+        ])?;
+        let k = TfMatrix::new(vec![
+            vec![None, Some(self.c11.series(&self.c12))],
+            vec![Some(self.c22.series(&self.c21)), None],
+        ])?;
+        Ok((c, k))
+    }
+}
+
+/// The inverted decoupling design for a 2×2 FOPDT model with filter time constants λ1, λ2.
+/// The decoupler's dead times T2 − T1 and T3 − T4 must not be negative; they also break the
+/// algebraic loop between u1 and u2, so both must be positive.
+pub fn inverted_2x2(g: &TfMatrix, lambda: [f64; 2]) -> Result<InvertedDecoupler, DesignError> {
+    if g.outputs() != 2 || g.inputs() != 2 {
+        return Err(DesignError::Degenerate {
+            element: "G".into(),
+            why: "the inverted decoupling here is for 2×2 models",
+        });
+    }
+    for (i, l) in lambda.iter().enumerate() {
+        if !(l.is_finite() && *l > 0.0) {
+            return Err(DesignError::Parameter {
+                name: if i == 0 { "lambda1" } else { "lambda2" },
+                value: *l,
+                expected: "a finite positive filter time constant",
+            });
+        }
+    }
+    let element = |i: usize, j: usize| -> Result<Fopdt, DesignError> {
+        let name = format!("G{}{}", i + 1, j + 1);
+        let tf = g.element(i, j).ok_or_else(|| DesignError::Degenerate {
+            element: name.clone(),
+            why: "a zero element; no decoupler is needed for it",
+        })?;
+        Fopdt::from_tf(&name, tf)
+    };
+    let (g11, g12, g21, g22) = (
+        element(0, 0)?,
+        element(0, 1)?,
+        element(1, 0)?,
+        element(1, 1)?,
+    );
+    let loop_delay = |name: &str, t: f64| -> Result<f64, DesignError> {
+        if t <= 0.0 {
+            return Err(DesignError::Degenerate {
+                element: name.into(),
+                why: "the decoupler needs a positive dead time (a negative one is non-causal, zero closes an algebraic loop)",
+            });
+        }
+        Ok(t)
+    };
+    let c11 = TransferFunction::new(
+        "c11",
+        &[g11.tau / g11.k, 1.0 / g11.k],
+        &[lambda[0], 1.0],
+        0.0,
+    )?;
+    let c22 = TransferFunction::new(
+        "c22",
+        &[g22.tau / g22.k, 1.0 / g22.k],
+        &[lambda[1], 1.0],
+        0.0,
+    )?;
+    // c12 = −(G12/G11)/c11 = −k2 (λ1 s + 1) e^{-(T2 − T1)s}/(τ2 s + 1).
+    let c12 = TransferFunction::new(
+        "c12",
+        &[-g12.k * lambda[0], -g12.k],
+        &[g12.tau, 1.0],
+        loop_delay("c12", g12.delay - g11.delay)?,
+    )?;
+    // c21 = −(G21/G22)/c22 = −k3 (λ2 s + 1) e^{-(T3 − T4)s}/(τ3 s + 1).
+    let c21 = TransferFunction::new(
+        "c21",
+        &[-g21.k * lambda[1], -g21.k],
+        &[g21.tau, 1.0],
+        loop_delay("c21", g21.delay - g22.delay)?,
+    )?;
+    Ok(InvertedDecoupler { c11, c22, c12, c21 })
 }

@@ -1,6 +1,8 @@
-//! MIMO IMC in unity-feedback form (Dasgupta §5.3, Fig. 5.3.1): u = C·e with
-//! e = r − y + G_m·u, for a controller matrix C (from [`crate::decoupling`] or given) and a
-//! model matrix G_m, each element with its own dead time.
+//! MIMO IMC in unity-feedback form (Dasgupta §5.3, Fig. 5.3.1): u = C·e + K·u with
+//! e = r − y + G_m·u, for a controller matrix C (from [`crate::decoupling`] or given), an
+//! optional feedback matrix K between the controller outputs (the inverted decoupling of
+//! §5.5.2, whose elements must carry a dead time so that no algebraic loop forms) and a model
+//! matrix G_m, each element with its own dead time.
 //!
 //! Dead times on the model act on the held controller outputs u, exactly as on the plant.
 //! Dead times of controller elements act on e, which is continuous inside a step (it contains
@@ -43,6 +45,15 @@ fn distinct(mut d: Vec<f64>) -> Vec<f64> {
 impl MimoImc {
     /// A controller at rest for the n×n controller `c` and model `model`.
     pub fn new(c: &TfMatrix, model: &TfMatrix) -> Result<Self, DesignError> {
+        Self::with_feedback(c, None, model)
+    }
+
+    /// As [`MimoImc::new`] with u = C e + K u; every element of K needs a positive dead time.
+    pub fn with_feedback(
+        c: &TfMatrix,
+        k: Option<&TfMatrix>,
+        model: &TfMatrix,
+    ) -> Result<Self, DesignError> {
         let n = model.outputs();
         if model.inputs() != n || c.outputs() != n || c.inputs() != n {
             return Err(DesignError::Degenerate {
@@ -57,6 +68,23 @@ impl MimoImc {
                 .collect()
         };
         let (model_elements, controller_elements) = (elements(model), elements(c));
+        let feedback_elements = k.map(elements).unwrap_or_default();
+        if let Some(k) = k {
+            if k.outputs() != n || k.inputs() != n {
+                return Err(DesignError::Degenerate {
+                    element: "MIMO IMC".into(),
+                    why: "the feedback matrix must be n×n",
+                });
+            }
+        }
+        for (i, j, g) in &feedback_elements {
+            if g.delay <= 0.0 {
+                return Err(DesignError::Degenerate {
+                    element: format!("K{}{}", i + 1, j + 1),
+                    why: "feedback between controller outputs needs a positive dead time (else an algebraic loop)",
+                });
+            }
+        }
         for (i, j, g) in &model_elements {
             if g.relative_degree() == 0 {
                 return Err(DesignError::Degenerate {
@@ -65,7 +93,13 @@ impl MimoImc {
                 });
             }
         }
-        let model_delays = distinct(model_elements.iter().map(|(_, _, g)| g.delay).collect());
+        let model_delays = distinct(
+            model_elements
+                .iter()
+                .chain(feedback_elements.iter())
+                .map(|(_, _, g)| g.delay)
+                .collect(),
+        );
         let controller_delays = distinct(
             controller_elements
                 .iter()
@@ -104,6 +138,18 @@ impl MimoImc {
                 ..g.clone()
             };
             let out = net.chain(&rational.cascade(), input);
+            u[*i] = u[*i].clone() + out;
+        }
+        for (i, j, g) in &feedback_elements {
+            let group = model_delays
+                .iter()
+                .position(|d| *d == g.delay)
+                .expect("listed");
+            let rational = TransferFunction {
+                delay: 0.0,
+                ..g.clone()
+            };
+            let out = net.chain(&rational.cascade(), net.input(channel(group, *j)));
             u[*i] = u[*i].clone() + out;
         }
         let outputs: Vec<Signal> = u.into_iter().chain(e).collect();

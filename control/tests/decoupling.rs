@@ -159,3 +159,85 @@ fn four_tank_closed_loop_tracks_and_decouples() {
         "loop 2 moved by {peak_cross} for a unit step on loop 1"
     );
 }
+
+fn wood_berry() -> TfMatrix {
+    let f = |k, t, d| Some(TransferFunction::fopdt(k, t, d).unwrap());
+    TfMatrix::new(vec![
+        vec![f(12.8, 16.7, 1.0), f(-18.9, 21.0, 3.0)],
+        vec![f(6.6, 10.9, 7.0), f(-19.4, 14.4, 3.0)],
+    ])
+    .unwrap()
+}
+
+#[test]
+fn wood_berry_inverted_decoupler_of_section_5_5_2_2() {
+    // Printed: c11 = (16.7s+1)/(12.8(λ1 s+1)); c22 = −(14.4s+1)/(19.4(λ2 s+1));
+    // c12 = 18.9(λ1 s+1)e^{-2s}/(21s+1); c21 = −6.6(λ2 s+1)e^{-4s}/(10.9s+1); λ1 = 4, λ2 = 3.
+    use quell_control::decoupling::inverted_2x2;
+    let (l1, l2) = (4.0, 3.0);
+    let d = inverted_2x2(&wood_berry(), [l1, l2]).unwrap();
+    let p = |s: Complex64, t: f64| s * t + 1.0;
+    for s in grid() {
+        let printed = [
+            p(s, 16.7) / (p(s, l1) * 12.8),
+            -p(s, 14.4) / (p(s, l2) * 19.4),
+            p(s, l1) * 18.9 * (-s * 2.0).exp() / p(s, 21.0),
+            -p(s, l2) * 6.6 * (-s * 4.0).exp() / p(s, 10.9),
+        ];
+        let ours = [d.c11.eval(s), d.c22.eval(s), d.c12.eval(s), d.c21.eval(s)];
+        for (k, (a, b)) in ours.iter().zip(printed).enumerate() {
+            assert!(
+                (a - b).norm() <= 1e-9 * b.norm(),
+                "element {k} at ω = {}: {a} vs {b}",
+                s.im
+            );
+        }
+        // The defining identities (5.5.22), (5.5.23).
+        let g = wood_berry().eval(s);
+        assert!(
+            (d.c11.eval(s) * d.c12.eval(s) + g[(0, 1)] / g[(0, 0)]).norm()
+                < 1e-9 * (g[(0, 1)] / g[(0, 0)]).norm()
+        );
+        assert!(
+            (d.c22.eval(s) * d.c21.eval(s) + g[(1, 0)] / g[(1, 1)]).norm()
+                < 1e-9 * (g[(1, 0)] / g[(1, 1)]).norm()
+        );
+    }
+}
+
+#[test]
+fn wood_berry_inverted_decoupling_closed_loop_decouples() {
+    use quell_control::decoupling::inverted_2x2;
+    use quell_control::mimo_imc::MimoImc;
+    let g = wood_berry();
+    let (c, k) = inverted_2x2(&g, [4.0, 3.0]).unwrap().matrices().unwrap();
+    let mut controller = MimoImc::with_feedback(&c, Some(&k), &g).unwrap();
+    let mut plant = g.simulation().unwrap();
+    let h = 0.05;
+    let (mut cross, mut end) = (0.0f64, vec![0.0; 2]);
+    for n in 0..4000 {
+        let t = n as f64 * h;
+        let r = [1.0, 0.0];
+        let y = plant.outputs(t, &[0.0, 0.0]);
+        let u = controller.outputs(t, &r, &y).u;
+        cross = cross.max(y[1].abs());
+        end = y.clone();
+        controller.step(t, h, &r, &y);
+        plant.step(t, h, &u);
+    }
+    println!("y(200) = {end:?}, peak |y2| = {cross}");
+    assert!(
+        (end[0] - 1.0).abs() < 1e-4 && end[1].abs() < 1e-4,
+        "{end:?}"
+    );
+    assert!(cross < 0.01, "y2 moved by {cross}");
+    let zero_delay = TfMatrix::new(vec![
+        vec![None, Some(TransferFunction::fopdt(1.0, 1.0, 0.0).unwrap())],
+        vec![None, None],
+    ])
+    .unwrap();
+    assert!(MimoImc::with_feedback(&c, Some(&zero_delay), &g)
+        .unwrap_err()
+        .to_string()
+        .contains("algebraic loop"));
+}
