@@ -148,7 +148,9 @@ fn bad_specs_are_refused_at_export_with_the_reason() {
 
 #[test]
 fn every_thesis_claim_of_every_scenario_holds() {
-    // The main job's scenarios (§3.3, §4.3, §4.4, …): every claim is checked on our numbers.
+    // The main job's scenarios (§3.3, §4.3, §4.4, §5.5, …): every claim is checked on our
+    // numbers; a thesis claim our numbers contradict is documented in its scenario
+    // (holds = false, with a note) and pinned here.
     let files = quell_validate::run::scenario_files(&root().join("validate/scenarios")).unwrap();
     assert!(files.len() >= 3);
     for file in files {
@@ -164,10 +166,10 @@ fn every_thesis_claim_of_every_scenario_holds() {
         );
         for c in claims {
             println!("{}: {}: {:?}", s.name, c.claim.text, c.values);
-            assert!(
-                c.holds,
-                "{}: claim fails: {} {:?}",
-                s.name, c.claim.text, c.values
+            assert_eq!(
+                c.holds, c.claim.holds,
+                "{}: {} {:?} (documented as holding: {}, note: {:?})",
+                s.name, c.claim.text, c.values, c.claim.holds, c.claim.note
             );
         }
     }

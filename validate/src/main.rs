@@ -96,10 +96,11 @@ fn run_all(args: &Args) -> Result<(), String> {
     )
     .map_err(|e| e.to_string())?;
     println!(
-        "{} scenarios, {} cases; thesis claims: {} hold, {} fail; report: {}",
+        "{} scenarios, {} cases; thesis claims: {} hold, {} documented as not reproduced, {} fail unexpectedly; report: {}",
         summary.scenarios,
         summary.cases,
         summary.claims_hold,
+        summary.claims_not_reproduced.len(),
         summary.claims_failed.len(),
         summary.report.display()
     );

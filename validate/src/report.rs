@@ -154,7 +154,15 @@ pub fn section(
                 c.values.0,
                 c.claim.larger,
                 c.values.1,
-                if c.holds { "yes" } else { "**no**" }
+                match (c.holds, c.claim.holds) {
+                    (true, true) => "yes".to_string(),
+                    (false, false) => format!(
+                        "no, as documented: {}",
+                        c.claim.note.clone().unwrap_or_default()
+                    ),
+                    (true, false) => "**yes, though documented as not holding**".to_string(),
+                    (false, true) => "**no**".to_string(),
+                }
             );
         }
         s.push('\n');

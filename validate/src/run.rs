@@ -13,8 +13,10 @@ pub struct Summary {
     pub cases: usize,
     /// Claims that hold.
     pub claims_hold: usize,
-    /// Claims that fail, with their text.
+    /// Claims expected to hold that fail, with their text.
     pub claims_failed: Vec<String>,
+    /// Thesis claims that Quell's numbers contradict, as documented in the scenarios.
+    pub claims_not_reproduced: Vec<String>,
     /// The report file.
     pub report: PathBuf,
 }
@@ -78,12 +80,11 @@ pub fn run_all(scenario_dir: &Path, fmu_dir: &Path, out: &Path) -> Result<Summar
         }
         let claims = scenario.judge(&results);
         for c in &claims {
-            if c.holds {
-                summary.claims_hold += 1;
-            } else {
-                summary
-                    .claims_failed
-                    .push(format!("{}: {}", scenario.name, c.claim.text));
+            let line = format!("{}: {}", scenario.name, c.claim.text);
+            match (c.holds, c.claim.holds) {
+                (true, true) => summary.claims_hold += 1,
+                (false, false) => summary.claims_not_reproduced.push(line),
+                _ => summary.claims_failed.push(line),
             }
         }
         text.push_str(&report::section(&scenario, &results, &claims, &plots));

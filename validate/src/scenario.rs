@@ -84,6 +84,18 @@ pub struct Claim {
     pub smaller: String,
     /// Case expected to have the larger value.
     pub larger: String,
+    /// Whether the claim holds in Quell's numbers (default true). A thesis claim that
+    /// Quell's numbers contradict stays in the scenario with `holds = false` and the reason in
+    /// `note`, so the report shows it and the tests pin the finding.
+    #[serde(default = "yes")]
+    pub holds: bool,
+    /// Why the claim does not hold, where it does not.
+    #[serde(default)]
+    pub note: Option<String>,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// A scenario file.
@@ -276,6 +288,12 @@ impl Scenario {
                     claim.text,
                     claim.metric,
                     METRIC_NAMES.join(", ")
+                )));
+            }
+            if !claim.holds && claim.note.is_none() {
+                return Err(self.invalid(format!(
+                    "claim \"{}\": holds = false needs a note saying why",
+                    claim.text
                 )));
             }
             for case in [&claim.smaller, &claim.larger] {

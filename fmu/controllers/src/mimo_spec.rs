@@ -1,13 +1,14 @@
 //! MIMO IMC controller FMUs from a declarative spec (thesis chapter 5): the model matrix G_m
-//! and either the decoupling design Quell computes (`decoupling-direct`, §5.5.1) or a given
-//! controller matrix (`imc-matrix`, e.g. a predecessor's printed controller).
+//! and either a decoupling design Quell computes (`decoupling-direct`, §5.5.1;
+//! `decoupling-inverted`, §5.5.2) or a given controller matrix (`imc-matrix`, e.g. a
+//! predecessor's printed controller).
 //!
 //! ```toml
-//! kind = "decoupling-direct"          # or "imc-matrix"
+//! kind = "decoupling-direct"          # or "decoupling-inverted", "imc-matrix"
 //! name = "FourTankDirect"
 //! inputs = ["u1", "u2"]               # plant inputs (the controller's outputs)
 //! outputs = ["y1", "y2"]              # plant outputs (the controller's measurements)
-//! lambda = [53.0, 39.0]               # decoupling-direct: filter time constant per loop
+//! lambda = [53.0, 39.0]               # decoupling-*: filter time constant per loop
 //! [[model]]                           # G_m elements, as in plant specs
 //! output = "y1"
 //! input = "u1"
@@ -22,10 +23,10 @@
 //! ```
 //!
 //! The FMU's inputs are `r_<output>` and `<output>`; its outputs `<input>` (u) and
-//! `e_<output>` (the IMC errors r − y + G_m u). The filter time constants of
-//! `decoupling-direct` are the parameters `lambda_<output>`.
+//! `e_<output>` (the IMC errors r − y + G_m u). The filter time constants of the
+//! decoupling kinds are the parameters `lambda_<output>`.
 
-use quell_control::decoupling::direct_2x2;
+use quell_control::decoupling::{direct_2x2, inverted_2x2};
 use quell_control::mimo_imc::MimoImc;
 use quell_control::tfm::{ElementSpec, TfMatrix};
 use quell_fmu::{Config, Model, ModelInfo, Values, Variable};
@@ -37,6 +38,8 @@ use serde::{Deserialize, Serialize};
 pub enum MimoKind {
     /// The direct decoupling design of §5.5.1 (2×2 FOPDT models).
     DecouplingDirect,
+    /// The inverted decoupling of §5.5.2 (2×2 FOPDT models).
+    DecouplingInverted,
     /// A controller matrix given in the spec.
     ImcMatrix,
 }
@@ -85,21 +88,37 @@ impl MimoControllerSpec {
         TfMatrix::from_elements(&self.outputs, &self.inputs, &self.model, |_, _| None)
     }
 
-    /// The controller matrix for filter time constants `lambda`.
-    pub fn controller_matrix(&self, lambda: &[f64]) -> Result<TfMatrix, String> {
+    /// The controller matrix C and, for inverted decoupling, the feedback K (u = C e + K u)
+    /// for filter time constants `lambda`.
+    pub fn controller_matrix(
+        &self,
+        lambda: &[f64],
+    ) -> Result<(TfMatrix, Option<TfMatrix>), String> {
+        let two = || -> Result<[f64; 2], String> {
+            lambda.try_into().map_err(|_| {
+                format!(
+                    "{:?} needs two lambda values, got {}",
+                    self.kind,
+                    lambda.len()
+                )
+            })
+        };
         match self.kind {
-            MimoKind::DecouplingDirect => {
-                let l: [f64; 2] = lambda.try_into().map_err(|_| {
-                    format!(
-                        "decoupling-direct needs two lambda values, got {}",
-                        lambda.len()
-                    )
-                })?;
-                direct_2x2(&self.model_matrix()?, l).map_err(|e| e.to_string())
+            MimoKind::DecouplingDirect => Ok((
+                direct_2x2(&self.model_matrix()?, two()?).map_err(|e| e.to_string())?,
+                None,
+            )),
+            MimoKind::DecouplingInverted => {
+                let d = inverted_2x2(&self.model_matrix()?, two()?).map_err(|e| e.to_string())?;
+                let (c, k) = d.matrices().map_err(|e| e.to_string())?;
+                Ok((c, Some(k)))
             }
-            MimoKind::ImcMatrix => {
-                TfMatrix::from_elements(&self.inputs, &self.outputs, &self.controller, |_, _| None)
-            }
+            MimoKind::ImcMatrix => Ok((
+                TfMatrix::from_elements(&self.inputs, &self.outputs, &self.controller, |_, _| {
+                    None
+                })?,
+                None,
+            )),
         }
     }
 
@@ -122,8 +141,8 @@ impl MimoControllerSpec {
             }
             names.push(v.name);
         }
-        let c = self.controller_matrix(&self.lambda)?;
-        MimoImc::new(&c, &self.model_matrix()?).map_err(|e| e.to_string())?;
+        let (c, k) = self.controller_matrix(&self.lambda)?;
+        MimoImc::with_feedback(&c, k.as_ref(), &self.model_matrix()?).map_err(|e| e.to_string())?;
         Ok(())
     }
 }
@@ -188,7 +207,7 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
             .depends_on(&deps),
         );
     }
-    if spec.kind == MimoKind::DecouplingDirect {
+    if spec.kind != MimoKind::ImcMatrix {
         for (i, (y, l)) in spec.outputs.iter().zip(&spec.lambda).enumerate() {
             v.push(
                 Variable::real_parameter(
@@ -254,13 +273,14 @@ impl Model for MimoSpecController {
 
     fn new(spec: &MimoControllerSpec, values: &Values) -> Result<Self, String> {
         let lambda: Vec<f64> = match spec.kind {
-            MimoKind::DecouplingDirect => (0..spec.lambda.len() as u32)
+            MimoKind::ImcMatrix => Vec::new(),
+            _ => (0..spec.lambda.len() as u32)
                 .map(|i| values.real(vr::LAMBDA + i))
                 .collect(),
-            MimoKind::ImcMatrix => Vec::new(),
         };
-        let c = spec.controller_matrix(&lambda)?;
-        let imc = MimoImc::new(&c, &spec.model_matrix()?).map_err(|e| e.to_string())?;
+        let (c, k) = spec.controller_matrix(&lambda)?;
+        let imc = MimoImc::with_feedback(&c, k.as_ref(), &spec.model_matrix()?)
+            .map_err(|e| e.to_string())?;
         Ok(Self {
             imc,
             n: spec.outputs.len(),
