@@ -1,14 +1,20 @@
-//! MIMO IMC in unity-feedback form (Dasgupta §5.3, Fig. 5.3.1): u = C·e + K·u with
-//! e = r − y + G_m·u, for a controller matrix C (from [`crate::decoupling`] or given), an
-//! optional feedback matrix K between the controller outputs (the inverted decoupling of
-//! §5.5.2, whose elements must carry a dead time so that no algebraic loop forms) and a model
-//! matrix G_m, each element with its own dead time.
+//! MIMO IMC in unity-feedback form (Dasgupta §5.3, Fig. 5.3.1) with an optional MIMO
+//! disturbance observer (§6.2, Figs. 6.2.1-6.2.2):
 //!
-//! Dead times on the model act on the held controller outputs u, exactly as on the plant.
-//! Dead times of controller elements act on e, which is continuous inside a step (it contains
-//! the internal model's output); the delayed copy holds e's value at each communication
-//! point, an O(h) approximation that vanishes as the step shrinks. Model elements must be
-//! strictly proper (u enters them held).
+//! * u_c = C·e + K·u_c with e = r − y + G_m·u_c, for a controller matrix C (from
+//!   [`crate::decoupling`] or given) and an optional feedback matrix K between the controller
+//!   outputs (the inverted decoupling of §5.5.2; its elements need a dead time, so that no
+//!   algebraic loop forms);
+//! * with a DOB: D̂ = C_Q·(y − G_m·u) and u = u_c − D̂, where C_Q is the model inverse with the
+//!   DOB filters (the direct-method inverse of §5.5.1 with filter time constants of its own).
+//!   This is the MIMO form of the SISO modified DOB Q·g⁻¹·y − Q·e^{-θs}·u = Q·g⁻¹·(y − G·u):
+//!   the figures of §6.2 are not reproduced in the text, and this reading reduces to §4.1.1's
+//!   MDOB for one loop.
+//!
+//! Model dead times act on the held controller outputs exactly, as on the plant. Dead times
+//! of controller or observer elements act on internal signals that vary inside a step (e, and
+//! y − G_m·u); their delayed copies hold the values at each communication point, an O(h)
+//! approximation that vanishes as the step shrinks. Model elements must be strictly proper.
 
 use crate::error::DesignError;
 use crate::held::HeldSystem;
@@ -21,71 +27,106 @@ use serde::{Deserialize, Serialize};
 /// Outputs of the controller at one instant.
 #[derive(Debug, Clone, PartialEq)]
 pub struct MimoOutputs {
-    /// Plant inputs u.
+    /// Plant inputs u (u_c − D̂ with the DOB, else u_c).
     pub u: Vec<f64>,
-    /// IMC errors e = r − y + G_m u.
+    /// IMC errors e = r − y + G_m u_c.
     pub e: Vec<f64>,
+    /// Disturbance estimates D̂ (zeros without a DOB).
+    pub d_hat: Vec<f64>,
 }
 
-/// A running MIMO IMC controller.
+/// The internal signals that can enter a dead time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+enum Source {
+    /// IMC output u_c.
+    ControllerOutput,
+    /// Plant input u.
+    PlantInput,
+    /// IMC error e.
+    Error,
+    /// Observer input y − G_m u.
+    Residual,
+}
+
+const OUT_U: usize = 0;
+const OUT_E: usize = 1;
+const OUT_UC: usize = 2;
+const OUT_V: usize = 3;
+const OUT_DHAT: usize = 4;
+
+/// A running MIMO IMC controller (with or without DOB).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct MimoImc {
     system: HeldSystem,
     n: usize,
-    /// For each history: true if it delays u (model), false if it delays e (controller).
-    delays_u: Vec<bool>,
+    groups: Vec<Source>,
+    dob: bool,
 }
 
-fn distinct(mut d: Vec<f64>) -> Vec<f64> {
-    d.sort_by(f64::total_cmp);
-    d.dedup();
-    d
+type Elements = Vec<(usize, usize, TransferFunction)>;
+
+fn elements(m: &TfMatrix) -> Elements {
+    let n = m.outputs();
+    (0..n)
+        .flat_map(|i| (0..m.inputs()).map(move |j| (i, j)))
+        .filter_map(|(i, j)| m.element(i, j).map(|g| (i, j, g.clone())))
+        .collect()
+}
+
+/// The (source, delay) groups and the builder that hands out their channels.
+struct Groups {
+    list: Vec<(Source, f64)>,
+}
+
+impl Groups {
+    fn group(&mut self, source: Source, delay: f64) -> usize {
+        match self.list.iter().position(|(s, d)| *s == source && *d == delay) {
+            Some(g) => g,
+            None => {
+                self.list.push((source, delay));
+                self.list.len() - 1
+            }
+        }
+    }
+}
+
+fn square(m: &TfMatrix, n: usize, what: &str) -> Result<(), DesignError> {
+    if m.outputs() != n || m.inputs() != n {
+        return Err(DesignError::Degenerate {
+            element: what.into(),
+            why: "matrices must be square and of the model's size",
+        });
+    }
+    Ok(())
 }
 
 impl MimoImc {
     /// A controller at rest for the n×n controller `c` and model `model`.
     pub fn new(c: &TfMatrix, model: &TfMatrix) -> Result<Self, DesignError> {
-        Self::with_feedback(c, None, model)
+        Self::build(c, None, model, None)
     }
 
-    /// As [`MimoImc::new`] with u = C e + K u; every element of K needs a positive dead time.
-    pub fn with_feedback(
-        c: &TfMatrix,
-        k: Option<&TfMatrix>,
-        model: &TfMatrix,
-    ) -> Result<Self, DesignError> {
+    /// As [`MimoImc::new`] with u_c = C e + K u_c; every element of K needs a positive
+    /// dead time.
+    pub fn with_feedback(c: &TfMatrix, k: Option<&TfMatrix>, model: &TfMatrix) -> Result<Self, DesignError> {
+        Self::build(c, k, model, None)
+    }
+
+    /// The general controller: IMC (C, optional K) and an optional DOB with inverse `c_q`.
+    pub fn build(c: &TfMatrix, k: Option<&TfMatrix>, model: &TfMatrix, c_q: Option<&TfMatrix>) -> Result<Self, DesignError> {
         let n = model.outputs();
-        if model.inputs() != n || c.outputs() != n || c.inputs() != n {
-            return Err(DesignError::Degenerate {
-                element: "MIMO IMC".into(),
-                why: "controller and model must be square and of the same size",
-            });
-        }
-        let elements = |m: &TfMatrix| -> Vec<(usize, usize, TransferFunction)> {
-            (0..n)
-                .flat_map(|i| (0..n).map(move |j| (i, j)))
-                .filter_map(|(i, j)| m.element(i, j).map(|g| (i, j, g.clone())))
-                .collect()
-        };
-        let (model_elements, controller_elements) = (elements(model), elements(c));
-        let feedback_elements = k.map(elements).unwrap_or_default();
+        square(model, n, "G_m")?;
+        square(c, n, "C")?;
         if let Some(k) = k {
-            if k.outputs() != n || k.inputs() != n {
-                return Err(DesignError::Degenerate {
-                    element: "MIMO IMC".into(),
-                    why: "the feedback matrix must be n×n",
-                });
-            }
+            square(k, n, "K")?;
         }
-        for (i, j, g) in &feedback_elements {
-            if g.delay <= 0.0 {
-                return Err(DesignError::Degenerate {
-                    element: format!("K{}{}", i + 1, j + 1),
-                    why: "feedback between controller outputs needs a positive dead time (else an algebraic loop)",
-                });
-            }
+        if let Some(q) = c_q {
+            square(q, n, "C_Q")?;
         }
-        for (i, j, g) in &model_elements {
+        let (model_el, c_el) = (elements(model), elements(c));
+        let k_el = k.map(elements).unwrap_or_default();
+        let q_el = c_q.map(elements).unwrap_or_default();
+        for (i, j, g) in &model_el {
             if g.relative_degree() == 0 {
                 return Err(DesignError::Degenerate {
                     element: format!("G_m{}{}", i + 1, j + 1),
@@ -93,105 +134,126 @@ impl MimoImc {
                 });
             }
         }
-        let model_delays = distinct(
-            model_elements
-                .iter()
-                .chain(feedback_elements.iter())
-                .map(|(_, _, g)| g.delay)
-                .collect(),
-        );
-        let controller_delays = distinct(
-            controller_elements
-                .iter()
-                .map(|(_, _, g)| g.delay)
-                .filter(|d| *d > 0.0)
-                .collect(),
-        );
-        let groups = model_delays.len() + controller_delays.len();
-        let mut net = NetworkBuilder::new(2 * n + n * groups);
-        let channel = |group: usize, k: usize| 2 * n + n * group + k;
-        // Internal model: ŷ_i = Σ_j G_m,ij · u_j(t − θ_ij).
+        for (i, j, g) in &k_el {
+            if g.delay <= 0.0 {
+                return Err(DesignError::Degenerate {
+                    element: format!("K{}{}", i + 1, j + 1),
+                    why: "feedback between controller outputs needs a positive dead time (else an algebraic loop)",
+                });
+            }
+        }
+        // Every delayed element needs a channel group; list them first (they fix the inputs).
+        let mut groups = Groups { list: Vec::new() };
+        for (_, _, g) in model_el.iter().chain(&k_el) {
+            groups.group(Source::ControllerOutput, g.delay);
+        }
+        if c_q.is_some() {
+            for (_, _, g) in &model_el {
+                groups.group(Source::PlantInput, g.delay);
+            }
+        }
+        for (_, _, g) in c_el.iter().filter(|(_, _, g)| g.delay > 0.0) {
+            groups.group(Source::Error, g.delay);
+        }
+        for (_, _, g) in q_el.iter().filter(|(_, _, g)| g.delay > 0.0) {
+            groups.group(Source::Residual, g.delay);
+        }
+        let list = groups.list.clone();
+        let mut net = NetworkBuilder::new(2 * n + n * list.len());
+        let channel = |g: usize, k: usize| 2 * n + n * g + k;
+        let find = |source: Source, delay: f64| list.iter().position(|(s, d)| *s == source && *d == delay).expect("listed");
+        let rational = |g: &TransferFunction| TransferFunction { delay: 0.0, ..g.clone() };
+        // Internal model of the IMC, driven by u_c.
         let mut y_model = vec![Signal::zero(); n];
-        for (i, j, g) in &model_elements {
-            let group = model_delays
-                .iter()
-                .position(|d| *d == g.delay)
-                .expect("listed");
-            let rational = TransferFunction {
-                delay: 0.0,
-                ..g.clone()
-            };
-            let out = net.chain(&rational.cascade(), net.input(channel(group, *j)));
+        for (i, j, g) in &model_el {
+            let input = net.input(channel(find(Source::ControllerOutput, g.delay), *j));
+            let out = net.chain(&rational(g).cascade(), input);
             y_model[*i] = y_model[*i].clone() + out;
         }
-        let e: Vec<Signal> = (0..n)
-            .map(|i| net.input(i) - net.input(n + i) + y_model[i].clone())
-            .collect();
-        let mut u = vec![Signal::zero(); n];
-        for (i, j, g) in &controller_elements {
-            let input = match controller_delays.iter().position(|d| *d == g.delay) {
-                Some(k) => net.input(channel(model_delays.len() + k, *j)),
-                None => e[*j].clone(),
+        let e: Vec<Signal> = (0..n).map(|i| net.input(i) - net.input(n + i) + y_model[i].clone()).collect();
+        let mut u_c = vec![Signal::zero(); n];
+        for (i, j, g) in &c_el {
+            let input = if g.delay > 0.0 {
+                net.input(channel(find(Source::Error, g.delay), *j))
+            } else {
+                e[*j].clone()
             };
-            let rational = TransferFunction {
-                delay: 0.0,
-                ..g.clone()
-            };
-            let out = net.chain(&rational.cascade(), input);
-            u[*i] = u[*i].clone() + out;
+            let out = net.chain(&rational(g).cascade(), input);
+            u_c[*i] = u_c[*i].clone() + out;
         }
-        for (i, j, g) in &feedback_elements {
-            let group = model_delays
-                .iter()
-                .position(|d| *d == g.delay)
-                .expect("listed");
-            let rational = TransferFunction {
-                delay: 0.0,
-                ..g.clone()
-            };
-            let out = net.chain(&rational.cascade(), net.input(channel(group, *j)));
-            u[*i] = u[*i].clone() + out;
+        for (i, j, g) in &k_el {
+            let input = net.input(channel(find(Source::ControllerOutput, g.delay), *j));
+            let out = net.chain(&rational(g).cascade(), input);
+            u_c[*i] = u_c[*i].clone() + out;
         }
-        let outputs: Vec<Signal> = u.into_iter().chain(e).collect();
-        let histories = model_delays
+        // Observer: v = y − G_m u (model driven by the plant input), D̂ = C_Q v.
+        let mut v = vec![Signal::zero(); n];
+        let mut d_hat = vec![Signal::zero(); n];
+        if c_q.is_some() {
+            let mut y_dob = vec![Signal::zero(); n];
+            for (i, j, g) in &model_el {
+                let input = net.input(channel(find(Source::PlantInput, g.delay), *j));
+                let out = net.chain(&rational(g).cascade(), input);
+                y_dob[*i] = y_dob[*i].clone() + out;
+            }
+            v = (0..n).map(|i| net.input(n + i) - y_dob[i].clone()).collect();
+            for (i, j, g) in &q_el {
+                let input = if g.delay > 0.0 {
+                    net.input(channel(find(Source::Residual, g.delay), *j))
+                } else {
+                    v[*j].clone()
+                };
+                let out = net.chain(&rational(g).cascade(), input);
+                d_hat[*i] = d_hat[*i].clone() + out;
+            }
+        }
+        let u: Vec<Signal> = (0..n).map(|i| u_c[i].clone() - d_hat[i].clone()).collect();
+        let outputs: Vec<Signal> = [u, e, u_c, v, d_hat].into_iter().flatten().collect();
+        let histories = list
             .iter()
-            .chain(controller_delays.iter())
-            .map(|d| HeldHistory::new(*d, vec![0.0; n]))
+            .map(|(_, d)| HeldHistory::new(*d, vec![0.0; n]))
             .collect::<Result<Vec<_>, _>>()?;
-        let mut delays_u = vec![true; model_delays.len()];
-        delays_u.extend(vec![false; controller_delays.len()]);
         Ok(Self {
             system: HeldSystem::with_histories(net.build(&outputs), 2 * n, histories),
             n,
-            delays_u,
+            groups: list.into_iter().map(|(s, _)| s).collect(),
+            dob: c_q.is_some(),
         })
+    }
+
+    fn block(z: &[f64], n: usize, k: usize) -> Vec<f64> {
+        z[k * n..(k + 1) * n].to_vec()
     }
 
     /// Outputs at `t` for setpoints `r` and measurements `y`.
     pub fn outputs(&self, t: f64, r: &[f64], y: &[f64]) -> MimoOutputs {
         let w: Vec<f64> = r.iter().chain(y).copied().collect();
-        let z = self.system.outputs(t, &w);
+        let z: Vec<f64> = self.system.outputs(t, &w).iter().copied().collect();
         MimoOutputs {
-            u: z.iter().take(self.n).copied().collect(),
-            e: z.iter().skip(self.n).copied().collect(),
+            u: Self::block(&z, self.n, OUT_U),
+            e: Self::block(&z, self.n, OUT_E),
+            d_hat: if self.dob { Self::block(&z, self.n, OUT_DHAT) } else { vec![0.0; self.n] },
         }
     }
 
     /// Advances from `t` to `t + h` with `r` and `y` held.
     pub fn step(&mut self, t: f64, h: f64, r: &[f64], y: &[f64]) {
-        let out = self.outputs(t, r, y);
         let w: Vec<f64> = r.iter().chain(y).copied().collect();
-        let entering: Vec<&[f64]> = self
-            .delays_u
+        let z: Vec<f64> = self.system.outputs(t, &w).iter().copied().collect();
+        let values: Vec<Vec<f64>> = self
+            .groups
             .iter()
-            .map(|is_u| {
-                if *is_u {
-                    out.u.as_slice()
-                } else {
-                    out.e.as_slice()
-                }
+            .map(|s| {
+                let k = match s {
+                    Source::ControllerOutput => OUT_UC,
+                    Source::PlantInput => OUT_U,
+                    Source::Error => OUT_E,
+                    Source::Residual => OUT_V,
+                };
+                Self::block(&z, self.n, k)
             })
             .collect();
+        let entering: Vec<&[f64]> = values.iter().map(Vec::as_slice).collect();
         self.system.step_groups(t, h, &w, &entering);
     }
 }

@@ -241,3 +241,60 @@ fn wood_berry_inverted_decoupling_closed_loop_decouples() {
         .to_string()
         .contains("algebraic loop"));
 }
+
+fn shell_model() -> TfMatrix {
+    let f = |k, t, d| Some(TransferFunction::fopdt(k, t, d).unwrap());
+    TfMatrix::new(vec![vec![f(4.05, 27.0, 27.0), f(1.77, 60.0, 28.0)], vec![f(5.39, 50.0, 18.0), f(5.72, 60.0, 14.0)]]).unwrap()
+}
+
+#[test]
+fn shell_heavy_oil_controllers_of_section_6_3_1() {
+    // Printed (a1 = a2 = 80): C11 = (27s+1)(1+13.5s)²/(4.05·0.5882·(80s+1)³),
+    // C22 = (60s+1)(1+7s)²/(5.72·0.5882·(80s+1)³), C12 = −0.1299 (27s+1)(7s+1)² e^{-s}/(80s+1)³,
+    // C21 = −0.3956 (60s+1)(27s+1)(13.5s+1)² e^{-4s}/((50s+1)(80s+1)³): the direct method with
+    // Δ = 0.5882 (rounded in print, like 0.1299 and 0.3956).
+    let c = direct_2x2(&shell_model(), [80.0, 80.0]).unwrap();
+    let p = |s: Complex64, t: f64| s * t + 1.0;
+    for s in grid() {
+        let f = p(s, 80.0).powi(3);
+        let printed = [
+            p(s, 27.0) * p(s, 13.5).powi(2) / (f * 4.05 * 0.5882),
+            -p(s, 27.0) * p(s, 7.0).powi(2) * (-s).exp() * 0.1299 / f,
+            -p(s, 60.0) * p(s, 27.0) * p(s, 13.5).powi(2) * (-s * 4.0).exp() * 0.3956 / (p(s, 50.0) * f),
+            p(s, 60.0) * p(s, 7.0).powi(2) / (f * 5.72 * 0.5882),
+        ];
+        let ours = [c.element(0, 0), c.element(0, 1), c.element(1, 0), c.element(1, 1)].map(|e| e.unwrap().eval(s));
+        for (k, (a, b)) in ours.iter().zip(printed).enumerate() {
+            let rel = (a - b).norm() / b.norm();
+            assert!(rel < 3e-4, "element {k} at ω = {}: relative error {rel:e} (print rounding)", s.im);
+        }
+    }
+}
+
+#[test]
+fn the_mimo_dob_estimates_constant_input_disturbances() {
+    // Model-matched Shell process with IMC + MIMO DOB: constant disturbances at both inputs;
+    // D̂ → d and y → r (our reading of Figs. 6.2.1-6.2.2, which reduces to the SISO MDOB).
+    use quell_control::mimo_imc::MimoImc;
+    let g = shell_model();
+    let c = direct_2x2(&g, [80.0, 80.0]).unwrap();
+    let mut controller = MimoImc::build(&c, None, &g, Some(&c)).unwrap();
+    let mut plant = g.simulation().unwrap();
+    let (h, d) = (1.0, [0.3, -0.2]);
+    let mut last = None;
+    for n in 0..8000 {
+        let t = n as f64 * h;
+        let r = [1.0, 0.5];
+        let y = plant.outputs(t, &[0.0, 0.0]);
+        let out = controller.outputs(t, &r, &y);
+        last = Some((y.clone(), out.d_hat.clone()));
+        controller.step(t, h, &r, &y);
+        plant.step(t, h, &[out.u[0] + d[0], out.u[1] + d[1]]);
+    }
+    let (y, d_hat) = last.unwrap();
+    println!("y = {y:?}, D̂ = {d_hat:?}");
+    for i in 0..2 {
+        assert!((d_hat[i] - d[i]).abs() < 1e-6, "D̂ = {d_hat:?}");
+    }
+    assert!((y[0] - 1.0).abs() < 1e-6 && (y[1] - 0.5).abs() < 1e-6, "y = {y:?}");
+}

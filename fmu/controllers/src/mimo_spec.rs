@@ -73,6 +73,10 @@ pub struct MimoControllerSpec {
     /// Controller elements (imc-matrix).
     #[serde(default)]
     pub controller: Vec<ElementSpec>,
+    /// Filter time constants of the MIMO DOB (§6.2), one per loop; empty: no DOB. The
+    /// observer's inverse is the direct-method inverse of the model with these filters.
+    #[serde(default)]
+    pub dob_lambda: Vec<f64>,
 }
 
 impl MimoControllerSpec {
@@ -122,6 +126,17 @@ impl MimoControllerSpec {
         }
     }
 
+    /// The observer inverse C_Q for filter time constants `lambda`, if the spec has a DOB.
+    pub fn observer_matrix(&self, lambda: &[f64]) -> Result<Option<TfMatrix>, String> {
+        if self.dob_lambda.is_empty() {
+            return Ok(None);
+        }
+        let l: [f64; 2] = lambda
+            .try_into()
+            .map_err(|_| format!("dob_lambda needs two values, got {}", lambda.len()))?;
+        Ok(Some(direct_2x2(&self.model_matrix()?, l).map_err(|e| format!("DOB: {e}"))?))
+    }
+
     fn check(&self) -> Result<(), String> {
         if self.name.trim().is_empty() {
             return Err("name is empty".into());
@@ -142,7 +157,8 @@ impl MimoControllerSpec {
             names.push(v.name);
         }
         let (c, k) = self.controller_matrix(&self.lambda)?;
-        MimoImc::with_feedback(&c, k.as_ref(), &self.model_matrix()?).map_err(|e| e.to_string())?;
+        let q = self.observer_matrix(&self.dob_lambda)?;
+        MimoImc::build(&c, k.as_ref(), &self.model_matrix()?, q.as_ref()).map_err(|e| e.to_string())?;
         Ok(())
     }
 }
@@ -167,6 +183,9 @@ mod vr {
     pub const OUTPUT: u32 = 200;
     pub const ERROR: u32 = 300;
     pub const LAMBDA: u32 = 400;
+    pub const ESTIMATE: u32 = 500;
+    pub const DOB_LAMBDA: u32 = 600;
+    pub const DOB_ENABLED: u32 = 0;
 }
 
 fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
@@ -207,6 +226,15 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
             .depends_on(&deps),
         );
     }
+    if !spec.dob_lambda.is_empty() {
+        for (j, u) in spec.inputs.iter().enumerate() {
+            v.push(Variable::real_output(format!("d_hat_{u}"), vr::ESTIMATE + j as u32, format!("Disturbance estimate at {u}")).depends_on(&deps));
+        }
+        for (i, (y, l)) in spec.outputs.iter().zip(&spec.dob_lambda).enumerate() {
+            v.push(Variable::real_parameter(format!("dob_lambda_{y}"), vr::DOB_LAMBDA + i as u32, *l, format!("DOB filter time constant of loop {y}")).unit("s").min(1e-9));
+        }
+        v.push(Variable::boolean_parameter("dob_enabled", vr::DOB_ENABLED, true, "Use the MIMO DOB (false = IMC alone)"));
+    }
     if spec.kind != MimoKind::ImcMatrix {
         for (i, (y, l)) in spec.outputs.iter().zip(&spec.lambda).enumerate() {
             v.push(
@@ -229,6 +257,8 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
 pub struct MimoSpecController {
     imc: MimoImc,
     n: usize,
+    /// Whether the FMU declares the estimate outputs.
+    dob: bool,
 }
 
 impl MimoSpecController {
@@ -279,11 +309,19 @@ impl Model for MimoSpecController {
                 .collect(),
         };
         let (c, k) = spec.controller_matrix(&lambda)?;
-        let imc = MimoImc::with_feedback(&c, k.as_ref(), &spec.model_matrix()?)
-            .map_err(|e| e.to_string())?;
+        let q = if !spec.dob_lambda.is_empty() && values.boolean(vr::DOB_ENABLED) {
+            let l: Vec<f64> = (0..spec.dob_lambda.len() as u32)
+                .map(|i| values.real(vr::DOB_LAMBDA + i))
+                .collect();
+            spec.observer_matrix(&l)?
+        } else {
+            None
+        };
+        let imc = MimoImc::build(&c, k.as_ref(), &spec.model_matrix()?, q.as_ref()).map_err(|e| e.to_string())?;
         Ok(Self {
             imc,
             n: spec.outputs.len(),
+            dob: !spec.dob_lambda.is_empty(),
         })
     }
 
@@ -295,6 +333,11 @@ impl Model for MimoSpecController {
         }
         for (i, e) in out.e.iter().enumerate() {
             values.set_real(vr::ERROR + i as u32, *e);
+        }
+        if self.dob {
+            for (j, d) in out.d_hat.iter().enumerate() {
+                values.set_real(vr::ESTIMATE + j as u32, *d);
+            }
         }
     }
 
