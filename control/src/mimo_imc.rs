@@ -80,7 +80,11 @@ struct Groups {
 
 impl Groups {
     fn group(&mut self, source: Source, delay: f64) -> usize {
-        match self.list.iter().position(|(s, d)| *s == source && *d == delay) {
+        match self
+            .list
+            .iter()
+            .position(|(s, d)| *s == source && *d == delay)
+        {
             Some(g) => g,
             None => {
                 self.list.push((source, delay));
@@ -108,12 +112,21 @@ impl MimoImc {
 
     /// As [`MimoImc::new`] with u_c = C e + K u_c; every element of K needs a positive
     /// dead time.
-    pub fn with_feedback(c: &TfMatrix, k: Option<&TfMatrix>, model: &TfMatrix) -> Result<Self, DesignError> {
+    pub fn with_feedback(
+        c: &TfMatrix,
+        k: Option<&TfMatrix>,
+        model: &TfMatrix,
+    ) -> Result<Self, DesignError> {
         Self::build(c, k, model, None)
     }
 
     /// The general controller: IMC (C, optional K) and an optional DOB with inverse `c_q`.
-    pub fn build(c: &TfMatrix, k: Option<&TfMatrix>, model: &TfMatrix, c_q: Option<&TfMatrix>) -> Result<Self, DesignError> {
+    pub fn build(
+        c: &TfMatrix,
+        k: Option<&TfMatrix>,
+        model: &TfMatrix,
+        c_q: Option<&TfMatrix>,
+    ) -> Result<Self, DesignError> {
         let n = model.outputs();
         square(model, n, "G_m")?;
         square(c, n, "C")?;
@@ -161,8 +174,15 @@ impl MimoImc {
         let list = groups.list.clone();
         let mut net = NetworkBuilder::new(2 * n + n * list.len());
         let channel = |g: usize, k: usize| 2 * n + n * g + k;
-        let find = |source: Source, delay: f64| list.iter().position(|(s, d)| *s == source && *d == delay).expect("listed");
-        let rational = |g: &TransferFunction| TransferFunction { delay: 0.0, ..g.clone() };
+        let find = |source: Source, delay: f64| {
+            list.iter()
+                .position(|(s, d)| *s == source && *d == delay)
+                .expect("listed")
+        };
+        let rational = |g: &TransferFunction| TransferFunction {
+            delay: 0.0,
+            ..g.clone()
+        };
         // Internal model of the IMC, driven by u_c.
         let mut y_model = vec![Signal::zero(); n];
         for (i, j, g) in &model_el {
@@ -170,7 +190,9 @@ impl MimoImc {
             let out = net.chain(&rational(g).cascade(), input);
             y_model[*i] = y_model[*i].clone() + out;
         }
-        let e: Vec<Signal> = (0..n).map(|i| net.input(i) - net.input(n + i) + y_model[i].clone()).collect();
+        let e: Vec<Signal> = (0..n)
+            .map(|i| net.input(i) - net.input(n + i) + y_model[i].clone())
+            .collect();
         let mut u_c = vec![Signal::zero(); n];
         for (i, j, g) in &c_el {
             let input = if g.delay > 0.0 {
@@ -196,7 +218,9 @@ impl MimoImc {
                 let out = net.chain(&rational(g).cascade(), input);
                 y_dob[*i] = y_dob[*i].clone() + out;
             }
-            v = (0..n).map(|i| net.input(n + i) - y_dob[i].clone()).collect();
+            v = (0..n)
+                .map(|i| net.input(n + i) - y_dob[i].clone())
+                .collect();
             for (i, j, g) in &q_el {
                 let input = if g.delay > 0.0 {
                     net.input(channel(find(Source::Residual, g.delay), *j))
@@ -232,7 +256,11 @@ impl MimoImc {
         MimoOutputs {
             u: Self::block(&z, self.n, OUT_U),
             e: Self::block(&z, self.n, OUT_E),
-            d_hat: if self.dob { Self::block(&z, self.n, OUT_DHAT) } else { vec![0.0; self.n] },
+            d_hat: if self.dob {
+                Self::block(&z, self.n, OUT_DHAT)
+            } else {
+                vec![0.0; self.n]
+            },
         }
     }
 

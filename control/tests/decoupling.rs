@@ -244,7 +244,11 @@ fn wood_berry_inverted_decoupling_closed_loop_decouples() {
 
 fn shell_model() -> TfMatrix {
     let f = |k, t, d| Some(TransferFunction::fopdt(k, t, d).unwrap());
-    TfMatrix::new(vec![vec![f(4.05, 27.0, 27.0), f(1.77, 60.0, 28.0)], vec![f(5.39, 50.0, 18.0), f(5.72, 60.0, 14.0)]]).unwrap()
+    TfMatrix::new(vec![
+        vec![f(4.05, 27.0, 27.0), f(1.77, 60.0, 28.0)],
+        vec![f(5.39, 50.0, 18.0), f(5.72, 60.0, 14.0)],
+    ])
+    .unwrap()
 }
 
 #[test]
@@ -260,13 +264,24 @@ fn shell_heavy_oil_controllers_of_section_6_3_1() {
         let printed = [
             p(s, 27.0) * p(s, 13.5).powi(2) / (f * 4.05 * 0.5882),
             -p(s, 27.0) * p(s, 7.0).powi(2) * (-s).exp() * 0.1299 / f,
-            -p(s, 60.0) * p(s, 27.0) * p(s, 13.5).powi(2) * (-s * 4.0).exp() * 0.3956 / (p(s, 50.0) * f),
+            -p(s, 60.0) * p(s, 27.0) * p(s, 13.5).powi(2) * (-s * 4.0).exp() * 0.3956
+                / (p(s, 50.0) * f),
             p(s, 60.0) * p(s, 7.0).powi(2) / (f * 5.72 * 0.5882),
         ];
-        let ours = [c.element(0, 0), c.element(0, 1), c.element(1, 0), c.element(1, 1)].map(|e| e.unwrap().eval(s));
+        let ours = [
+            c.element(0, 0),
+            c.element(0, 1),
+            c.element(1, 0),
+            c.element(1, 1),
+        ]
+        .map(|e| e.unwrap().eval(s));
         for (k, (a, b)) in ours.iter().zip(printed).enumerate() {
             let rel = (a - b).norm() / b.norm();
-            assert!(rel < 3e-4, "element {k} at ω = {}: relative error {rel:e} (print rounding)", s.im);
+            assert!(
+                rel < 3e-4,
+                "element {k} at ω = {}: relative error {rel:e} (print rounding)",
+                s.im
+            );
         }
     }
 }
@@ -296,5 +311,8 @@ fn the_mimo_dob_estimates_constant_input_disturbances() {
     for i in 0..2 {
         assert!((d_hat[i] - d[i]).abs() < 1e-6, "D̂ = {d_hat:?}");
     }
-    assert!((y[0] - 1.0).abs() < 1e-6 && (y[1] - 0.5).abs() < 1e-6, "y = {y:?}");
+    assert!(
+        (y[0] - 1.0).abs() < 1e-6 && (y[1] - 0.5).abs() < 1e-6,
+        "y = {y:?}"
+    );
 }

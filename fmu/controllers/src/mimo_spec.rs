@@ -134,7 +134,9 @@ impl MimoControllerSpec {
         let l: [f64; 2] = lambda
             .try_into()
             .map_err(|_| format!("dob_lambda needs two values, got {}", lambda.len()))?;
-        Ok(Some(direct_2x2(&self.model_matrix()?, l).map_err(|e| format!("DOB: {e}"))?))
+        Ok(Some(
+            direct_2x2(&self.model_matrix()?, l).map_err(|e| format!("DOB: {e}"))?,
+        ))
     }
 
     fn check(&self) -> Result<(), String> {
@@ -158,7 +160,8 @@ impl MimoControllerSpec {
         }
         let (c, k) = self.controller_matrix(&self.lambda)?;
         let q = self.observer_matrix(&self.dob_lambda)?;
-        MimoImc::build(&c, k.as_ref(), &self.model_matrix()?, q.as_ref()).map_err(|e| e.to_string())?;
+        MimoImc::build(&c, k.as_ref(), &self.model_matrix()?, q.as_ref())
+            .map_err(|e| e.to_string())?;
         Ok(())
     }
 }
@@ -228,12 +231,33 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
     }
     if !spec.dob_lambda.is_empty() {
         for (j, u) in spec.inputs.iter().enumerate() {
-            v.push(Variable::real_output(format!("d_hat_{u}"), vr::ESTIMATE + j as u32, format!("Disturbance estimate at {u}")).depends_on(&deps));
+            v.push(
+                Variable::real_output(
+                    format!("d_hat_{u}"),
+                    vr::ESTIMATE + j as u32,
+                    format!("Disturbance estimate at {u}"),
+                )
+                .depends_on(&deps),
+            );
         }
         for (i, (y, l)) in spec.outputs.iter().zip(&spec.dob_lambda).enumerate() {
-            v.push(Variable::real_parameter(format!("dob_lambda_{y}"), vr::DOB_LAMBDA + i as u32, *l, format!("DOB filter time constant of loop {y}")).unit("s").min(1e-9));
+            v.push(
+                Variable::real_parameter(
+                    format!("dob_lambda_{y}"),
+                    vr::DOB_LAMBDA + i as u32,
+                    *l,
+                    format!("DOB filter time constant of loop {y}"),
+                )
+                .unit("s")
+                .min(1e-9),
+            );
         }
-        v.push(Variable::boolean_parameter("dob_enabled", vr::DOB_ENABLED, true, "Use the MIMO DOB (false = IMC alone)"));
+        v.push(Variable::boolean_parameter(
+            "dob_enabled",
+            vr::DOB_ENABLED,
+            true,
+            "Use the MIMO DOB (false = IMC alone)",
+        ));
     }
     if spec.kind != MimoKind::ImcMatrix {
         for (i, (y, l)) in spec.outputs.iter().zip(&spec.lambda).enumerate() {
@@ -317,7 +341,8 @@ impl Model for MimoSpecController {
         } else {
             None
         };
-        let imc = MimoImc::build(&c, k.as_ref(), &spec.model_matrix()?, q.as_ref()).map_err(|e| e.to_string())?;
+        let imc = MimoImc::build(&c, k.as_ref(), &spec.model_matrix()?, q.as_ref())
+            .map_err(|e| e.to_string())?;
         Ok(Self {
             imc,
             n: spec.outputs.len(),
