@@ -22,16 +22,13 @@
 //! thesis builds both its AADC (Q of order 1) and its MAADC (order 6) on Fig. 4.2.3, so the
 //! two variants differ only in `q_order`.
 //!
-//! All blocks form one [`Network`] (built by the general SISO composition of [`crate::siso`]):
-//! inputs r, y (held) and the delayed u_c, u (from one [`HeldHistory`] with dead time θ);
-//! outputs u_c, D̂ and u.
+//! All blocks form one [`Network`] (built by the general SISO composition of [`crate::siso`],
+//! which also runs it): inputs r, y (held) and the delayed u_c, u; outputs u_c, D̂ and u.
 
 use crate::error::DesignError;
-use crate::held::HeldSystem;
-use crate::history::HeldHistory;
 use crate::imc::{check_gain, check_positive};
 use crate::network::Network;
-use crate::siso::SisoMaadcDesign;
+use crate::siso::{SisoMaadc, SisoMaadcDesign};
 use crate::tf::TransferFunction;
 use serde::{Deserialize, Serialize};
 
@@ -119,33 +116,21 @@ impl FopdtMaadcDesign {
     }
 }
 
-/// Controller outputs at one instant.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct MaadcOutputs {
-    /// Plant input u = u_c − D̂ (u_c when the DOB is off).
-    pub u: f64,
-    /// IMC (feedback controller) output.
-    pub u_c: f64,
-    /// Disturbance estimate D̂ (delayed and filtered by Q·e^{-θs}).
-    pub d_hat: f64,
-}
+/// Controller outputs at one instant (the SISO composition's).
+pub type MaadcOutputs = crate::siso::Outputs;
 
-/// The running controller: design plus state.
+/// The running controller: the FOPDT design on the general SISO composition.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct FopdtMaadc {
     design: FopdtMaadcDesign,
-    system: HeldSystem,
+    controller: SisoMaadc,
 }
 
 impl FopdtMaadc {
     /// A controller at rest (all states and past inputs zero).
     pub fn new(design: FopdtMaadcDesign) -> Result<Self, DesignError> {
-        let network = design.network()?;
-        let history = HeldHistory::new(design.delay, vec![0.0, 0.0])?;
-        Ok(Self {
-            design,
-            system: HeldSystem::new(network, 2, history),
-        })
+        let controller = SisoMaadc::new(design.siso()?)?;
+        Ok(Self { design, controller })
     }
 
     /// The design in force.
@@ -155,42 +140,18 @@ impl FopdtMaadc {
 
     /// Outputs at instant `t` for setpoint `r` and measurement `y`.
     pub fn outputs(&self, t: f64, r: f64, y: f64) -> MaadcOutputs {
-        let z = self.system.outputs(t, &[r, y]);
-        MaadcOutputs {
-            u_c: z[0],
-            d_hat: z[1],
-            u: z[2],
-        }
+        self.controller.outputs(t, r, y)
     }
 
     /// Advances from `t` to `t + h` with `r` and `y` held.
     pub fn step(&mut self, t: f64, h: f64, r: f64, y: f64) {
-        let out = self.outputs(t, r, y);
-        self.system.step(t, h, &[r, y], &[out.u_c, out.u]);
+        self.controller.step(t, h, r, y);
     }
 
     /// Applies a retuned design of the same structure (λ, τ, DOB switch) without resetting
     /// the state. Order, model and loop structure changes need a new controller.
     pub fn retune(&mut self, design: FopdtMaadcDesign) -> Result<(), DesignError> {
-        let same_structure = design.q_order == self.design.q_order
-            && design.gain == self.design.gain
-            && design.time_constant == self.design.time_constant
-            && design.delay == self.design.delay
-            && design.feedback_from_model == self.design.feedback_from_model;
-        if !same_structure {
-            return Err(DesignError::Parameter {
-                name: "q_order",
-                value: design.q_order as f64,
-                expected: "only λ, q_tau and the DOB switch can change while running",
-            });
-        }
-        let network = design.network()?;
-        if !self.system.retune(network) {
-            return Err(DesignError::Degenerate {
-                element: "FOPDT MAADC".into(),
-                why: "retuned network has another structure",
-            });
-        }
+        self.controller.retune(design.siso()?)?;
         self.design = design;
         Ok(())
     }

@@ -52,13 +52,16 @@ impl Fopdt {
     }
 }
 
-/// The direct-method decoupling IMC controller of a 2×2 FOPDT model with filter time
-/// constants λ1, λ2 (see the module documentation).
-pub fn direct_2x2(g: &TfMatrix, lambda: [f64; 2]) -> Result<TfMatrix, DesignError> {
+/// The four FOPDT elements of a 2×2 model, after checking size and filter constants.
+fn fopdt_2x2(g: &TfMatrix, lambda: [f64; 2], what: &str) -> Result<[Fopdt; 4], DesignError> {
     if g.outputs() != 2 || g.inputs() != 2 {
         return Err(DesignError::Degenerate {
             element: "G".into(),
-            why: "the direct method here is for 2×2 models",
+            why: if what == "direct" {
+                "the direct method here is for 2×2 models"
+            } else {
+                "the inverted decoupling here is for 2×2 models"
+            },
         });
     }
     for (i, l) in lambda.iter().enumerate() {
@@ -78,12 +81,18 @@ pub fn direct_2x2(g: &TfMatrix, lambda: [f64; 2]) -> Result<TfMatrix, DesignErro
         })?;
         Fopdt::from_tf(&name, tf)
     };
-    let (g11, g12, g21, g22) = (
+    Ok([
         element(0, 0)?,
         element(0, 1)?,
         element(1, 0)?,
         element(1, 1)?,
-    );
+    ])
+}
+
+/// The direct-method decoupling IMC controller of a 2×2 FOPDT model with filter time
+/// constants λ1, λ2 (see the module documentation).
+pub fn direct_2x2(g: &TfMatrix, lambda: [f64; 2]) -> Result<TfMatrix, DesignError> {
+    let [g11, g12, g21, g22] = fopdt_2x2(g, lambda, "direct")?;
     let delta = 1.0 - g12.k * g21.k / (g11.k * g22.k);
     if delta.abs() < 1e-9 {
         return Err(DesignError::Degenerate {
@@ -188,35 +197,7 @@ impl InvertedDecoupler {
 /// The decoupler's dead times T2 − T1 and T3 − T4 must not be negative; they also break the
 /// algebraic loop between u1 and u2, so both must be positive.
 pub fn inverted_2x2(g: &TfMatrix, lambda: [f64; 2]) -> Result<InvertedDecoupler, DesignError> {
-    if g.outputs() != 2 || g.inputs() != 2 {
-        return Err(DesignError::Degenerate {
-            element: "G".into(),
-            why: "the inverted decoupling here is for 2×2 models",
-        });
-    }
-    for (i, l) in lambda.iter().enumerate() {
-        if !(l.is_finite() && *l > 0.0) {
-            return Err(DesignError::Parameter {
-                name: if i == 0 { "lambda1" } else { "lambda2" },
-                value: *l,
-                expected: "a finite positive filter time constant",
-            });
-        }
-    }
-    let element = |i: usize, j: usize| -> Result<Fopdt, DesignError> {
-        let name = format!("G{}{}", i + 1, j + 1);
-        let tf = g.element(i, j).ok_or_else(|| DesignError::Degenerate {
-            element: name.clone(),
-            why: "a zero element; no decoupler is needed for it",
-        })?;
-        Fopdt::from_tf(&name, tf)
-    };
-    let (g11, g12, g21, g22) = (
-        element(0, 0)?,
-        element(0, 1)?,
-        element(1, 0)?,
-        element(1, 1)?,
-    );
+    let [g11, g12, g21, g22] = fopdt_2x2(g, lambda, "inverted")?;
     let loop_delay = |name: &str, t: f64| -> Result<f64, DesignError> {
         if t <= 0.0 {
             return Err(DesignError::Degenerate {

@@ -52,20 +52,9 @@ pub struct MimoPlantSpec {
 impl MimoPlantSpec {
     /// The `modelIdentifier`.
     pub fn identifier(&self) -> String {
-        self.identifier.clone().unwrap_or_else(|| {
-            let body: String = self
-                .name
-                .chars()
-                .map(|c| {
-                    if c.is_ascii_alphanumeric() {
-                        c.to_ascii_lowercase()
-                    } else {
-                        '_'
-                    }
-                })
-                .collect();
-            format!("quell_{body}")
-        })
+        self.identifier
+            .clone()
+            .unwrap_or_else(|| quell_fmu::describe::identifier_for(&self.name))
     }
 
     fn position(&self, e: &ElementSpec) -> Result<(usize, usize), String> {

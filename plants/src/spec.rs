@@ -73,20 +73,9 @@ impl PlantSpec {
 
     /// The `modelIdentifier`.
     pub fn identifier(&self) -> String {
-        self.identifier.clone().unwrap_or_else(|| {
-            let body: String = self
-                .name
-                .chars()
-                .map(|c| {
-                    if c.is_ascii_alphanumeric() {
-                        c.to_ascii_lowercase()
-                    } else {
-                        '_'
-                    }
-                })
-                .collect();
-            format!("quell_{body}")
-        })
+        self.identifier
+            .clone()
+            .unwrap_or_else(|| quell_fmu::describe::identifier_for(&self.name))
     }
 
     /// G(k·s)·gain, checked.

@@ -84,7 +84,7 @@ impl MimoControllerSpec {
     pub fn identifier(&self) -> String {
         self.identifier
             .clone()
-            .unwrap_or_else(|| crate::spec::identifier_for(&self.name))
+            .unwrap_or_else(|| quell_fmu::describe::identifier_for(&self.name))
     }
 
     /// The model matrix.

@@ -140,21 +140,6 @@ pub struct ControllerSpec {
     pub io: Io,
 }
 
-/// `quell_` and the name in lower case with every other character replaced by `_`.
-pub fn identifier_for(name: &str) -> String {
-    let body: String = name
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() {
-                c.to_ascii_lowercase()
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    format!("quell_{body}")
-}
-
 const PARAMETER_NAMES: [&str; 6] = [
     "lambda",
     "q_tau",
@@ -169,7 +154,7 @@ impl ControllerSpec {
     pub fn identifier(&self) -> String {
         self.identifier
             .clone()
-            .unwrap_or_else(|| identifier_for(&self.name))
+            .unwrap_or_else(|| quell_fmu::describe::identifier_for(&self.name))
     }
 
     /// The design the spec asks for, with the defaults of its kind.

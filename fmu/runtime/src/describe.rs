@@ -200,6 +200,22 @@ fn content<M: Model>(config: &M::Config) -> md::ModelDescription {
     }
 }
 
+/// A `modelIdentifier` for a spec-driven FMU called `name`: "quell_" and the name in lower
+/// case, every character other than a letter or digit replaced by "_".
+pub fn identifier_for(name: &str) -> String {
+    let body: String = name
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() {
+                c.to_ascii_lowercase()
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    format!("quell_{body}")
+}
+
 /// The GUID of model `M` with `config`: a UUID v5 of its description's content, in braces.
 pub fn guid<M: Model>(config: &M::Config) -> String {
     let text = md::write(&content::<M>(config));
