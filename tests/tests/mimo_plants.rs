@@ -241,3 +241,25 @@ fn bad_mimo_controller_specs_are_refused() {
         assert!(e.contains(reason), "expected \"{reason}\": {e}");
     }
 }
+
+#[test]
+fn four_tank_rmse_is_smaller_for_the_direct_method_at_every_frequency() {
+    // Figs. 5.5.3-5.5.4 (shortened to 600 s and three of the thesis's frequencies).
+    use quell_validate::scenario::Scenario;
+    let mut s = Scenario::load(&root().join("validate/scenarios/four_tank_5_5_1.toml")).unwrap();
+    s.stop = 600.0;
+    let fmus = s.import(&quell_tests::fmu_dir()).unwrap();
+    for mut sweep in s.sweeps.clone() {
+        sweep.omegas = vec![0.1, 10.0, 100.0];
+        let r = s.run_sweep(&sweep, &fmus).unwrap();
+        let (direct, qibing) = (&r.series[0].2, &r.series[1].2);
+        for ((w, a), (_, b)) in direct.iter().zip(qibing) {
+            println!("{}: ω = {w}: direct {a}, Qibing {b}", sweep.name);
+            assert!(
+                a < b,
+                "{}: at ω = {w} the direct method's RMSE {a} is not below {b}",
+                sweep.name
+            );
+        }
+    }
+}

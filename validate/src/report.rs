@@ -17,6 +17,28 @@ pub fn plot(
     reference: Option<&str>,
     results: &[CaseResult],
 ) -> Result<(), String> {
+    plot_series(path, title, "time [s]", column, column, reference, results)
+}
+
+fn plot_xy(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    results: &[CaseResult],
+) -> Result<(), String> {
+    plot_series(path, title, x_label, y_label, "value", None, results)
+}
+
+fn plot_series(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    column: &str,
+    reference: Option<&str>,
+    results: &[CaseResult],
+) -> Result<(), String> {
     let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
     if let (Some(reference), Some(first)) = (reference, results.first()) {
         if let Some(r) = first.trace.column(reference) {
@@ -58,8 +80,8 @@ pub fn plot(
         .map_err(|x| e(&x))?;
     chart
         .configure_mesh()
-        .x_desc("time [s]")
-        .y_desc(column)
+        .x_desc(x_label)
+        .y_desc(y_label)
         .draw()
         .map_err(|x| e(&x))?;
     for (i, (label, pts)) in series.into_iter().enumerate() {
@@ -170,5 +192,55 @@ pub fn section(
     for (title, file) in plots {
         let _ = writeln!(s, "![{title}]({file})\n");
     }
+    s
+}
+
+/// Draws a sweep (metric against log10 ω) into an SVG file.
+pub fn plot_sweep(path: &Path, result: &crate::scenario::SweepResult) -> Result<(), String> {
+    let cases: Vec<CaseResult> = result
+        .series
+        .iter()
+        .map(|(name, label, values)| CaseResult {
+            name: name.clone(),
+            label: label.clone(),
+            trace: crate::master::Trace {
+                columns: vec!["time".into(), "value".into()],
+                rows: values.iter().map(|(w, v)| vec![w.log10(), *v]).collect(),
+            },
+            metrics: Default::default(),
+            thesis: Default::default(),
+        })
+        .collect();
+    plot_xy(
+        path,
+        &result.sweep.title,
+        "log10 ω [rad/s]",
+        &result.sweep.metric,
+        &cases,
+    )
+}
+
+/// The Markdown table of a sweep.
+pub fn sweep_table(result: &crate::scenario::SweepResult) -> String {
+    let mut s = format!(
+        "Sweep `{}`: {} with a sine of amplitude {} on `{}`.\n\n| ω [rad/s] |",
+        result.sweep.name, result.sweep.metric, result.sweep.amplitude, result.sweep.signal
+    );
+    for (_, label, _) in &result.series {
+        s.push_str(&format!(" {label} |"));
+    }
+    s.push_str("\n|---|");
+    for _ in &result.series {
+        s.push_str("---|");
+    }
+    s.push('\n');
+    for (k, w) in result.sweep.omegas.iter().enumerate() {
+        s.push_str(&format!("| {w} |"));
+        for (_, _, values) in &result.series {
+            s.push_str(&format!(" {:.6} |", values[k].1));
+        }
+        s.push('\n');
+    }
+    s.push('\n');
     s
 }

@@ -88,6 +88,14 @@ pub fn run_all(scenario_dir: &Path, fmu_dir: &Path, out: &Path) -> Result<Summar
             }
         }
         text.push_str(&report::section(&scenario, &results, &claims, &plots));
+        for sweep in &scenario.sweeps {
+            let result = scenario.run_sweep(sweep, &fmus)?;
+            let file = format!("{}/{}.svg", scenario.name, sweep.name);
+            report::plot_sweep(&out.join(&file), &result)
+                .map_err(|e| ScenarioError::Invalid(scenario.name.clone(), format!("plot: {e}")))?;
+            text.push_str(&report::sweep_table(&result));
+            text.push_str(&format!("![{}]({file})\n\n", sweep.title));
+        }
         summary.scenarios += 1;
         summary.cases += results.len();
     }

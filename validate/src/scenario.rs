@@ -47,6 +47,30 @@ pub struct PlotSpec {
     pub cases: Vec<String>,
 }
 
+/// A frequency sweep: each listed case rerun with a sine of each frequency on one input,
+/// reporting one metric per frequency (the thesis's RMSE-versus-frequency figures).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sweep {
+    /// Identifier (file names).
+    pub name: String,
+    /// Title, e.g. the thesis figure.
+    pub title: String,
+    /// Cases rerun.
+    pub cases: Vec<String>,
+    /// The Real input driven by the sine (added to what the case drives it with, if anything).
+    pub signal: String,
+    /// Sine amplitude.
+    pub amplitude: f64,
+    /// Angular frequencies in rad/s.
+    pub omegas: Vec<f64>,
+    /// "metric.kind" reported, e.g. "y1.rmse".
+    pub metric: String,
+    /// Communication step for the sweep (default: the scenario's); must resolve the fastest sine.
+    #[serde(default)]
+    pub step: Option<f64>,
+}
+
 /// One case: the base setup with some parameters and signals changed.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -152,6 +176,21 @@ pub struct Scenario {
     /// Claims checked on the results.
     #[serde(default)]
     pub claims: Vec<Claim>,
+    /// Frequency sweeps.
+    #[serde(default)]
+    pub sweeps: Vec<Sweep>,
+}
+
+/// One case's sweep: (case name, label, (ω, metric value) pairs).
+pub type SweepSeries = (String, String, Vec<(f64, f64)>);
+
+/// The result of a sweep: one series per case.
+#[derive(Debug, Clone)]
+pub struct SweepResult {
+    /// The sweep.
+    pub sweep: Sweep,
+    /// One series per case.
+    pub series: Vec<SweepSeries>,
 }
 
 /// Why a scenario could not be loaded or run.
@@ -273,6 +312,34 @@ impl Scenario {
             }
             if let Some(c) = plot.cases.iter().find(|c| !names.contains(c.as_str())) {
                 return Err(self.invalid(format!("plot {}: no case \"{c}\"", plot.name)));
+            }
+        }
+        for sweep in &self.sweeps {
+            let Some((metric, kind)) = split_metric(&sweep.metric) else {
+                return Err(self.invalid(format!(
+                    "sweep {}: metric must be <metric>.<kind>",
+                    sweep.name
+                )));
+            };
+            if !self.metrics.iter().any(|m| m.name == metric) || !METRIC_NAMES.contains(&kind) {
+                return Err(self.invalid(format!(
+                    "sweep {}: unknown metric {}",
+                    sweep.name, sweep.metric
+                )));
+            }
+            if let Some(c) = sweep.cases.iter().find(|c| !names.contains(c.as_str())) {
+                return Err(self.invalid(format!("sweep {}: no case \"{c}\"", sweep.name)));
+            }
+            let h = sweep.step.unwrap_or(self.step);
+            if let Some(w) = sweep
+                .omegas
+                .iter()
+                .find(|w| !(w.is_finite() && **w > 0.0 && **w * h < 0.5 * std::f64::consts::PI))
+            {
+                return Err(self.invalid(format!(
+                    "sweep {}: ω = {w} rad/s is not resolved by the step {h} s (need ω·h < π/2: at least four samples per period)",
+                    sweep.name
+                )));
             }
         }
         for claim in &self.claims {
@@ -424,6 +491,54 @@ impl Scenario {
             .iter()
             .map(|c| self.run_case(c, fmus, None))
             .collect()
+    }
+
+    /// Runs a sweep.
+    pub fn run_sweep(
+        &self,
+        sweep: &Sweep,
+        fmus: &BTreeMap<String, Fmu>,
+    ) -> Result<SweepResult, ScenarioError> {
+        let (metric, kind) = split_metric(&sweep.metric).expect("checked");
+        let mut series = Vec::new();
+        for name in &sweep.cases {
+            let base = self.case(name).expect("checked");
+            let mut values = Vec::new();
+            for omega in &sweep.omegas {
+                let mut case = base.clone();
+                let sine = Signal::Sine {
+                    amplitude: sweep.amplitude,
+                    omega: *omega,
+                    phase: 0.0,
+                    offset: 0.0,
+                    start: self.start,
+                };
+                let existing = case
+                    .signals
+                    .get(&sweep.signal)
+                    .or_else(|| self.signals.get(&sweep.signal))
+                    .cloned();
+                let signal = match existing {
+                    Some(s) => Signal::Sum {
+                        terms: vec![s, sine],
+                    },
+                    None => sine,
+                };
+                case.signals.insert(sweep.signal.clone(), signal);
+                let r = self.run_case(&case, fmus, sweep.step.or(Some(self.step)))?;
+                let v = r
+                    .metrics
+                    .get(metric)
+                    .and_then(|m| m.get(kind))
+                    .unwrap_or(f64::NAN);
+                values.push((*omega, v));
+            }
+            series.push((name.clone(), base.label.clone(), values));
+        }
+        Ok(SweepResult {
+            sweep: sweep.clone(),
+            series,
+        })
     }
 
     /// Checks every claim on the results.
