@@ -84,3 +84,29 @@ fn gershgorin_bands_show_the_interaction() {
         assert!(band.iter().all(|d| d.radius == 0.0 && d.dominant()));
     }
 }
+
+#[test]
+fn the_direct_method_makes_the_four_tank_diagonally_dominant() {
+    // §5.5.1 "Gershgorin band interpretation of decoupling": the bands of G·C (compensated)
+    // are far narrower than those of G, up to the closed-loop bandwidth (~1/λ).
+    use quell_control::decoupling::direct_2x2;
+    let g = two_by_two([
+        [(0.6, 256.0, 60.0), (0.41, 256.0, 120.0)],
+        [(0.42, 186.0, 120.0), (0.56, 186.0, 60.0)],
+    ]);
+    let c = direct_2x2(&g, [53.0, 39.0]).unwrap();
+    let grid = log_grid(1e-4, 1e-2, 10);
+    let open = gershgorin_bands(|s| g.eval(s), &grid);
+    let compensated = gershgorin_bands(|s| g.eval(s) * c.eval(s), &grid);
+    for row in 0..2 {
+        for (o, k) in open[row].iter().zip(&compensated[row]) {
+            let (ratio_open, ratio_comp) = (o.radius / o.center.norm(), k.radius / k.center.norm());
+            assert!(
+                ratio_comp < 0.05 && ratio_comp < 0.1 * ratio_open,
+                "row {row}, ω = {}: {ratio_comp} vs {ratio_open}",
+                o.omega
+            );
+            assert!(k.dominant());
+        }
+    }
+}
