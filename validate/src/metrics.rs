@@ -11,6 +11,8 @@ pub struct Metrics {
     pub rmse: f64,
     /// max |e|.
     pub max_abs: f64,
+    /// Overshoot: max(signal − reference, 0), the largest excursion past the reference.
+    pub overshoot: f64,
 }
 
 impl Metrics {
@@ -21,13 +23,14 @@ impl Metrics {
             "ise" => Some(self.ise),
             "rmse" => Some(self.rmse),
             "max_abs" => Some(self.max_abs),
+            "overshoot" => Some(self.overshoot),
             _ => None,
         }
     }
 }
 
 /// Names accepted by [`Metrics::get`].
-pub const METRIC_NAMES: [&str; 4] = ["iae", "ise", "rmse", "max_abs"];
+pub const METRIC_NAMES: [&str; 5] = ["iae", "ise", "rmse", "max_abs", "overshoot"];
 
 /// Computes the metrics of `reference − signal` sampled at `time`, restricted to
 /// [from, to]. Returns `None` when fewer than two samples fall in the window.
@@ -45,7 +48,8 @@ pub fn metrics(
         return None;
     }
     let e = |i: usize| reference[i] - signal[i];
-    let (mut iae, mut ise, mut sum_sq, mut max_abs) = (0.0, 0.0, 0.0, 0.0f64);
+    let (mut iae, mut ise, mut sum_sq, mut max_abs, mut overshoot) =
+        (0.0, 0.0, 0.0, 0.0f64, 0.0f64);
     for w in idx.windows(2) {
         let (a, b) = (w[0], w[1]);
         let dt = time[b] - time[a];
@@ -55,12 +59,14 @@ pub fn metrics(
     for &i in &idx {
         sum_sq += e(i).powi(2);
         max_abs = max_abs.max(e(i).abs());
+        overshoot = overshoot.max(-e(i));
     }
     Some(Metrics {
         iae,
         ise,
         rmse: (sum_sq / idx.len() as f64).sqrt(),
         max_abs,
+        overshoot,
     })
 }
 
@@ -77,8 +83,12 @@ mod tests {
         assert!((m.iae - 0.5).abs() < 1e-12);
         assert!((m.ise - 1.0 / 3.0).abs() < 1e-4);
         assert!((m.max_abs - 1.0).abs() < 1e-12);
+        assert_eq!(m.overshoot, 0.0, "the signal never passes the reference");
         let mean_sq: f64 = time.iter().map(|t| t * t).sum::<f64>() / time.len() as f64;
         assert!((m.rmse - mean_sq.sqrt()).abs() < 1e-12);
         assert!(metrics(&time, &signal, &reference, 2.0, 3.0).is_none());
+        let above: Vec<f64> = time.iter().map(|t| 1.0 + 0.2 * t).collect();
+        let m = metrics(&time, &above, &reference, 0.0, 1.0).unwrap();
+        assert!((m.overshoot - 0.2).abs() < 1e-12);
     }
 }

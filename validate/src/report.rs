@@ -128,7 +128,7 @@ pub fn section(
     for m in &scenario.metrics {
         let _ = writeln!(
             s,
-            "Metric `{}`: e = {} − {} over [{}, {}] s.\n\n| case | IAE | ISE | RMSE | max abs(e) | thesis |\n|---|---|---|---|---|---|",
+            "Metric `{}`: e = {} − {} over [{}, {}] s.\n\n| case | IAE | ISE | RMSE | max abs(e) | overshoot | thesis |\n|---|---|---|---|---|---|---|",
             m.name,
             m.reference,
             m.signal,
@@ -145,12 +145,13 @@ pub fn section(
                     .collect();
                 let _ = writeln!(
                     s,
-                    "| {} | {:.6} | {:.6} | {:.6} | {:.6} | {} |",
+                    "| {} | {:.6} | {:.6} | {:.6} | {:.6} | {:.6} | {} |",
                     r.label,
                     x.iae,
                     x.ise,
                     x.rmse,
                     x.max_abs,
+                    x.overshoot,
                     if thesis.is_empty() {
                         "–".into()
                     } else {
