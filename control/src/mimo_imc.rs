@@ -127,6 +127,24 @@ impl MimoImc {
         model: &TfMatrix,
         c_q: Option<&TfMatrix>,
     ) -> Result<Self, DesignError> {
+        Self::build_with_prefilter(c, k, model, c_q, None)
+    }
+
+    /// As [`MimoImc::build`] with a command modifier (§5.5.2 (B), Fig. 5.5.17): every
+    /// setpoint passes through the delay-free `prefilter` before it enters the loop.
+    pub fn build_with_prefilter(
+        c: &TfMatrix,
+        k: Option<&TfMatrix>,
+        model: &TfMatrix,
+        c_q: Option<&TfMatrix>,
+        prefilter: Option<&TransferFunction>,
+    ) -> Result<Self, DesignError> {
+        if prefilter.is_some_and(|p| p.delay != 0.0) {
+            return Err(DesignError::Degenerate {
+                element: "prefilter".into(),
+                why: "the command modifier takes no dead time",
+            });
+        }
         let n = model.outputs();
         square(model, n, "G_m")?;
         square(c, n, "C")?;
@@ -190,8 +208,14 @@ impl MimoImc {
             let out = net.chain(&rational(g).cascade(), input);
             y_model[*i] = y_model[*i].clone() + out;
         }
+        let setpoints: Vec<Signal> = (0..n)
+            .map(|i| match prefilter {
+                Some(p) => net.chain(&p.cascade(), net.input(i)),
+                None => net.input(i),
+            })
+            .collect();
         let e: Vec<Signal> = (0..n)
-            .map(|i| net.input(i) - net.input(n + i) + y_model[i].clone())
+            .map(|i| setpoints[i].clone() - net.input(n + i) + y_model[i].clone())
             .collect();
         let mut u_c = vec![Signal::zero(); n];
         for (i, j, g) in &c_el {

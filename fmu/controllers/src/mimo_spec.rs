@@ -28,6 +28,7 @@
 
 use quell_control::decoupling::{direct_2x2, inverted_2x2};
 use quell_control::mimo_imc::MimoImc;
+use quell_control::tf::TransferFunction;
 use quell_control::tfm::{ElementSpec, TfMatrix};
 use quell_fmu::{Config, Model, ModelInfo, Values, Variable};
 use serde::{Deserialize, Serialize};
@@ -77,6 +78,26 @@ pub struct MimoControllerSpec {
     /// observer's inverse is the direct-method inverse of the model with these filters.
     #[serde(default)]
     pub dob_lambda: Vec<f64>,
+    /// Optional command modifier applied to every setpoint (§5.5.2 (B)): num and den,
+    /// highest power first, no dead time.
+    #[serde(default)]
+    pub prefilter: Option<Prefilter>,
+}
+
+/// A command modifier num(s)/den(s).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Prefilter {
+    /// Numerator.
+    pub num: Vec<f64>,
+    /// Denominator.
+    pub den: Vec<f64>,
+}
+
+impl Prefilter {
+    fn transfer_function(&self) -> Result<TransferFunction, String> {
+        TransferFunction::new("prefilter", &self.num, &self.den, 0.0).map_err(|e| e.to_string())
+    }
 }
 
 impl MimoControllerSpec {
@@ -160,8 +181,19 @@ impl MimoControllerSpec {
         }
         let (c, k) = self.controller_matrix(&self.lambda)?;
         let q = self.observer_matrix(&self.dob_lambda)?;
-        MimoImc::build(&c, k.as_ref(), &self.model_matrix()?, q.as_ref())
-            .map_err(|e| e.to_string())?;
+        let p = self
+            .prefilter
+            .as_ref()
+            .map(Prefilter::transfer_function)
+            .transpose()?;
+        MimoImc::build_with_prefilter(
+            &c,
+            k.as_ref(),
+            &self.model_matrix()?,
+            q.as_ref(),
+            p.as_ref(),
+        )
+        .map_err(|e| e.to_string())?;
         Ok(())
     }
 }
@@ -341,8 +373,19 @@ impl Model for MimoSpecController {
         } else {
             None
         };
-        let imc = MimoImc::build(&c, k.as_ref(), &spec.model_matrix()?, q.as_ref())
-            .map_err(|e| e.to_string())?;
+        let p = spec
+            .prefilter
+            .as_ref()
+            .map(Prefilter::transfer_function)
+            .transpose()?;
+        let imc = MimoImc::build_with_prefilter(
+            &c,
+            k.as_ref(),
+            &spec.model_matrix()?,
+            q.as_ref(),
+            p.as_ref(),
+        )
+        .map_err(|e| e.to_string())?;
         Ok(Self {
             imc,
             n: spec.outputs.len(),
