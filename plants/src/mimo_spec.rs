@@ -23,7 +23,7 @@
 //! robustness runs of the thesis.
 
 use quell_control::tfm::{ElementSpec, MimoSimulation, Perturbation, TfMatrix};
-use quell_fmu::{Config, Model, ModelInfo, Values, Variable};
+use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
 use serde::{Deserialize, Serialize};
 
 /// A MIMO plant spec.
@@ -68,7 +68,13 @@ impl MimoPlantSpec {
     ) -> Result<TfMatrix, String> {
         TfMatrix::from_elements(&self.outputs, &self.inputs, &self.elements, perturb)
     }
+}
 
+fn variable_names(spec: &MimoPlantSpec) -> Vec<String> {
+    variables(spec).into_iter().map(|v| v.name).collect()
+}
+
+impl SpecFile for MimoPlantSpec {
     fn check(&self) -> Result<(), String> {
         if self.name.trim().is_empty() {
             return Err("name is empty".into());
@@ -87,24 +93,6 @@ impl MimoPlantSpec {
             names.push(v);
         }
         Ok(())
-    }
-}
-
-fn variable_names(spec: &MimoPlantSpec) -> Vec<String> {
-    variables(spec).into_iter().map(|v| v.name).collect()
-}
-
-impl Config for MimoPlantSpec {
-    const FILE: Option<&'static str> = Some("spec.toml");
-
-    fn parse(text: &str) -> Result<Self, String> {
-        let spec: MimoPlantSpec = toml::from_str(text).map_err(|e| e.to_string())?;
-        spec.check()?;
-        Ok(spec)
-    }
-
-    fn fixed() -> Option<Self> {
-        None
     }
 }
 

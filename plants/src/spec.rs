@@ -21,7 +21,7 @@ use quell_control::held::HeldSystem;
 use quell_control::history::HeldHistory;
 use quell_control::network::NetworkBuilder;
 use quell_control::tf::TransferFunction;
-use quell_fmu::{Config, Model, ModelInfo, Values, Variable};
+use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
 use serde::{Deserialize, Serialize};
 
 /// The transfer function of a plant spec.
@@ -107,23 +107,16 @@ impl PlantSpec {
     }
 }
 
-impl Config for PlantSpec {
-    const FILE: Option<&'static str> = Some("spec.toml");
-
-    fn parse(text: &str) -> Result<Self, String> {
-        let spec: PlantSpec = toml::from_str(text).map_err(|e| e.to_string())?;
-        if spec.name.trim().is_empty() {
+impl SpecFile for PlantSpec {
+    fn check(&self) -> Result<(), String> {
+        if self.name.trim().is_empty() {
             return Err("name is empty".into());
         }
-        spec.transfer_function(1.0, 1.0)?;
-        if spec.disturbance_filter()?.is_some_and(|f| f.delay != 0.0) {
+        self.transfer_function(1.0, 1.0)?;
+        if self.disturbance_filter()?.is_some_and(|f| f.delay != 0.0) {
             return Err("output_disturbance: the filter takes no dead time".into());
         }
-        Ok(spec)
-    }
-
-    fn fixed() -> Option<Self> {
-        None
+        Ok(())
     }
 }
 

@@ -60,3 +60,15 @@ pub fn assert_logged(log: &[LogMessage], needles: &[&str]) {
         "no log message contains {needles:?}; log: {log:#?}"
     );
 }
+
+/// Packages `text` as a spec of `kind` into a temporary folder: "ok <path>" or the error.
+pub fn try_spec(kind: quell_package::SpecKind, text: &str) -> String {
+    let dir = tempfile::tempdir().expect("a temporary folder");
+    let path = dir.path().join("spec.toml");
+    std::fs::write(&path, text).expect("writable temporary folder");
+    let bin = root().join("target/release");
+    match quell_package::package_from_spec(kind, &path, &bin, dir.path(), None) {
+        Ok(p) => format!("ok {}", p.display()),
+        Err(e) => e.to_string(),
+    }
+}

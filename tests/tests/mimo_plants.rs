@@ -1,8 +1,8 @@
 //! Spec-driven MIMO plants (chapters 5-6) through the FMI boundary, against analytic step
 //! responses, with one-at-a-time element perturbations; bad MIMO specs are refused.
 
-use quell_package::{package_from_spec, SpecKind};
-use quell_tests::{open, root};
+use quell_package::SpecKind;
+use quell_tests::{open, root, try_spec};
 use quell_validate::master::{Experiment, Master, Order, Recording, Trace, Value};
 use quell_validate::signal::Signal;
 
@@ -145,22 +145,7 @@ fn the_grinding_circuit_shows_its_inverse_response() {
 #[test]
 fn bad_mimo_specs_are_refused() {
     let good = std::fs::read_to_string(root().join("plants/specs/wood_berry.toml")).unwrap();
-    let try_spec = |text: &str| {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("spec.toml");
-        std::fs::write(&path, text).unwrap();
-        match package_from_spec(
-            SpecKind::Plant,
-            &path,
-            &root().join("target/release"),
-            dir.path(),
-            None,
-        ) {
-            Ok(_) => "ok".to_string(),
-            Err(e) => e.to_string(),
-        }
-    };
-    assert_eq!(try_spec(&good), "ok");
+    assert!(try_spec(SpecKind::Plant, &good).starts_with("ok"));
     for (text, reason) in [
         (
             good.replacen("input = \"R\"", "input = \"Q\"", 1),
@@ -177,7 +162,7 @@ fn bad_mimo_specs_are_refused() {
         ),
         (good.replacen("delay = 1.0", "delay = -1.0", 1), "delay"),
     ] {
-        let e = try_spec(&text);
+        let e = try_spec(SpecKind::Plant, &text);
         assert!(e.contains(reason), "expected \"{reason}\": {e}");
     }
 }
@@ -203,22 +188,7 @@ fn the_direct_method_fmu_decouples_the_four_tank() {
 #[test]
 fn bad_mimo_controller_specs_are_refused() {
     let good = std::fs::read_to_string(root().join("fmu/specs/four_tank_direct.toml")).unwrap();
-    let try_spec = |text: &str| {
-        let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join("spec.toml");
-        std::fs::write(&path, text).unwrap();
-        match package_from_spec(
-            SpecKind::Controller,
-            &path,
-            &root().join("target/release"),
-            dir.path(),
-            None,
-        ) {
-            Ok(_) => "ok".to_string(),
-            Err(e) => e.to_string(),
-        }
-    };
-    assert_eq!(try_spec(&good), "ok");
+    assert!(try_spec(SpecKind::Controller, &good).starts_with("ok"));
     for (text, reason) in [
         (
             good.replace("lambda = [53.0, 39.0]", "lambda = [53.0]"),
@@ -237,7 +207,7 @@ fn bad_mimo_controller_specs_are_refused() {
             "equal number",
         ),
     ] {
-        let e = try_spec(&text);
+        let e = try_spec(SpecKind::Controller, &text);
         assert!(e.contains(reason), "expected \"{reason}\": {e}");
     }
 }

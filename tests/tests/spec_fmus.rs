@@ -1,8 +1,8 @@
 //! Spec-driven FMUs: a spec in, a validated FMU out, equal to the built-in controller where
 //! they overlap; bad specs and missing resources give clear errors; §4.4's claims hold.
 
-use quell_package::{package_from_spec, SpecKind};
-use quell_tests::{fmu_dir, open, root, vr};
+use quell_package::SpecKind;
+use quell_tests::{fmu_dir, open, root, try_spec, vr};
 use quell_validate::import::Instance;
 use quell_validate::scenario::Scenario;
 
@@ -83,17 +83,6 @@ fn spec_fmus_carry_their_spec_and_refuse_to_start_without_it() {
     assert!((inst.get_real(&[vr(&fmu, "u")]).unwrap()[0] - 0.5 / (2.0 * 0.025)).abs() < 1e-9);
     inst.set_real(&[vr(&fmu, "lambda")], &[0.05]).unwrap();
     assert!((inst.get_real(&[vr(&fmu, "u")]).unwrap()[0] - 0.5 / (2.0 * 0.05)).abs() < 1e-9);
-}
-
-fn try_spec(kind: SpecKind, text: &str) -> String {
-    let dir = tempfile::tempdir().unwrap();
-    let path = dir.path().join("spec.toml");
-    std::fs::write(&path, text).unwrap();
-    let bin = root().join("target/release");
-    match package_from_spec(kind, &path, &bin, dir.path(), None) {
-        Ok(p) => format!("ok {}", p.display()),
-        Err(e) => e.to_string(),
-    }
 }
 
 #[test]

@@ -30,7 +30,7 @@ use quell_control::decoupling::{direct_2x2, inverted_2x2};
 use quell_control::mimo_imc::MimoImc;
 use quell_control::tf::TransferFunction;
 use quell_control::tfm::{ElementSpec, TfMatrix};
-use quell_fmu::{Config, Model, ModelInfo, Values, Variable};
+use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
 use serde::{Deserialize, Serialize};
 
 /// The MIMO controller kind.
@@ -159,7 +159,9 @@ impl MimoControllerSpec {
             direct_2x2(&self.model_matrix()?, l).map_err(|e| format!("DOB: {e}"))?,
         ))
     }
+}
 
+impl SpecFile for MimoControllerSpec {
     fn check(&self) -> Result<(), String> {
         if self.name.trim().is_empty() {
             return Err("name is empty".into());
@@ -195,20 +197,6 @@ impl MimoControllerSpec {
         )
         .map_err(|e| e.to_string())?;
         Ok(())
-    }
-}
-
-impl Config for MimoControllerSpec {
-    const FILE: Option<&'static str> = Some("spec.toml");
-
-    fn parse(text: &str) -> Result<Self, String> {
-        let spec: MimoControllerSpec = toml::from_str(text).map_err(|e| e.to_string())?;
-        spec.check()?;
-        Ok(spec)
-    }
-
-    fn fixed() -> Option<Self> {
-        None
     }
 }
 

@@ -30,7 +30,7 @@
 
 use quell_control::siso::{SisoMaadc, SisoMaadcDesign};
 use quell_control::tf::TransferFunction;
-use quell_fmu::{Config, Model, ModelInfo, Values, Variable};
+use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
 use serde::{Deserialize, Serialize};
 
 /// The controller kind.
@@ -212,17 +212,9 @@ impl ControllerSpec {
     }
 }
 
-impl Config for ControllerSpec {
-    const FILE: Option<&'static str> = Some("spec.toml");
-
-    fn parse(text: &str) -> Result<Self, String> {
-        let spec: ControllerSpec = toml::from_str(text).map_err(|e| e.to_string())?;
-        spec.check()?;
-        Ok(spec)
-    }
-
-    fn fixed() -> Option<Self> {
-        None
+impl SpecFile for ControllerSpec {
+    fn check(&self) -> Result<(), String> {
+        ControllerSpec::check(self)
     }
 }
 

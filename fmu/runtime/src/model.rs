@@ -35,6 +35,27 @@ impl Config for () {
     }
 }
 
+/// A configuration that is a TOML spec in `resources/spec.toml` (the spec-driven FMUs):
+/// implement the checks, and parsing and the [`Config`] glue come with it.
+pub trait SpecFile: DeserializeOwned + Clone + Send + 'static {
+    /// Checks what the types alone cannot (names, designs); the error says what is wrong.
+    fn check(&self) -> Result<(), String>;
+}
+
+impl<T: SpecFile> Config for T {
+    const FILE: Option<&'static str> = Some("spec.toml");
+
+    fn parse(text: &str) -> Result<Self, String> {
+        let spec: T = toml::from_str(text).map_err(|e| e.to_string())?;
+        spec.check()?;
+        Ok(spec)
+    }
+
+    fn fixed() -> Option<Self> {
+        None
+    }
+}
+
 /// Static facts about a model.
 #[derive(Debug, Clone)]
 pub struct ModelInfo {
