@@ -54,6 +54,59 @@ const OUT_UC: usize = 2;
 const OUT_V: usize = 3;
 const OUT_DHAT: usize = 4;
 
+/// A MIMO disturbance observer D̂ = C_Q·(y − G_o·u): its inverse C_Q and the model G_o whose
+/// residual it filters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Observer {
+    /// C_Q: the model inverse with the observer's filters.
+    pub inverse: TfMatrix,
+    /// G_o: the model the residual is taken against.
+    pub model: TfMatrix,
+}
+
+impl Observer {
+    /// The observer of §6.2 on the full model: D̂ = C_Q (y − G_m u).
+    pub fn full(inverse: &TfMatrix, model: &TfMatrix) -> Self {
+        Self {
+            inverse: inverse.clone(),
+            model: model.clone(),
+        }
+    }
+
+    /// The improved MIMO DOB of §6.4.1 (Zhou 2012) for non-minimum-phase delayed models:
+    /// Q = diag(Q_ii) with Q_ii = G_ii⁺·1/(a_i s + 1)^{n_i}, G_ii⁺ the dead time and all-pass
+    /// factor of G_ii ([`crate::imc::factor`]) and n_i the relative degree of the rest, and
+    /// K = Q·diag(G_ii)⁻¹, so D̂ = K y − Q u = K (y − diag(G_ii) u). The thesis writes
+    /// K = Q G_m⁻¹ but prints the diagonal K, and that is what this builds (for the grinding
+    /// circuit Q11 = (−2.2s + 1)e^{-8.5s}/((2.2s + 1)(a11 s + 1)) and
+    /// K11 = −2(1.2s + 1)(20s + 1)/((2.2s + 1)(a11 s + 1)), as printed).
+    pub fn improved(model: &TfMatrix, a: &[f64]) -> Result<Self, DesignError> {
+        let n = model.outputs();
+        square(model, n, "G_m")?;
+        if a.len() != n {
+            return Err(DesignError::Degenerate {
+                element: "dob_lambda".into(),
+                why: "the improved MIMO DOB needs one filter time constant per loop",
+            });
+        }
+        let mut inverse = vec![vec![None; n]; n];
+        let mut diagonal = vec![vec![None; n]; n];
+        for i in 0..n {
+            let name = format!("G{}{}", i + 1, i + 1);
+            let g = model.element(i, i).ok_or_else(|| DesignError::Degenerate {
+                element: name.clone(),
+                why: "the improved MIMO DOB inverts the diagonal elements; this one is zero",
+            })?;
+            inverse[i][i] = Some(crate::imc::design(g, &name, a[i], None)?.controller);
+            diagonal[i][i] = Some(g.clone());
+        }
+        Ok(Self {
+            inverse: TfMatrix::new(inverse)?,
+            model: TfMatrix::new(diagonal)?,
+        })
+    }
+}
+
 /// A running MIMO IMC controller (with or without DOB).
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct MimoImc {
@@ -120,14 +173,16 @@ impl MimoImc {
         Self::build(c, k, model, None)
     }
 
-    /// The general controller: IMC (C, optional K) and an optional DOB with inverse `c_q`.
+    /// The general controller: IMC (C, optional K) and an optional DOB with inverse `c_q`
+    /// acting on the residual of the full model, D̂ = C_Q (y − G_m u).
     pub fn build(
         c: &TfMatrix,
         k: Option<&TfMatrix>,
         model: &TfMatrix,
         c_q: Option<&TfMatrix>,
     ) -> Result<Self, DesignError> {
-        Self::build_with_prefilter(c, k, model, c_q, None)
+        let observer = c_q.map(|q| Observer::full(q, model));
+        Self::build_with_prefilter(c, k, model, observer.as_ref(), None)
     }
 
     /// As [`MimoImc::build`] with a command modifier (§5.5.2 (B), Fig. 5.5.17): every
@@ -136,9 +191,10 @@ impl MimoImc {
         c: &TfMatrix,
         k: Option<&TfMatrix>,
         model: &TfMatrix,
-        c_q: Option<&TfMatrix>,
+        observer: Option<&Observer>,
         prefilter: Option<&TransferFunction>,
     ) -> Result<Self, DesignError> {
+        let c_q = observer.map(|o| &o.inverse);
         if prefilter.is_some_and(|p| p.delay != 0.0) {
             return Err(DesignError::Degenerate {
                 element: "prefilter".into(),
@@ -151,13 +207,15 @@ impl MimoImc {
         if let Some(k) = k {
             square(k, n, "K")?;
         }
-        if let Some(q) = c_q {
-            square(q, n, "C_Q")?;
+        if let Some(o) = observer {
+            square(&o.inverse, n, "C_Q")?;
+            square(&o.model, n, "the observer's model")?;
         }
         let (model_el, c_el) = (elements(model), elements(c));
+        let observer_el = observer.map(|o| elements(&o.model)).unwrap_or_default();
         let k_el = k.map(elements).unwrap_or_default();
         let q_el = c_q.map(elements).unwrap_or_default();
-        for (i, j, g) in &model_el {
+        for (i, j, g) in model_el.iter().chain(&observer_el) {
             if g.relative_degree() == 0 {
                 return Err(DesignError::Degenerate {
                     element: format!("G_m{}{}", i + 1, j + 1),
@@ -178,10 +236,8 @@ impl MimoImc {
         for (_, _, g) in model_el.iter().chain(&k_el) {
             groups.group(Source::ControllerOutput, g.delay);
         }
-        if c_q.is_some() {
-            for (_, _, g) in &model_el {
-                groups.group(Source::PlantInput, g.delay);
-            }
+        for (_, _, g) in &observer_el {
+            groups.group(Source::PlantInput, g.delay);
         }
         for (_, _, g) in c_el.iter().filter(|(_, _, g)| g.delay > 0.0) {
             groups.group(Source::Error, g.delay);
@@ -237,7 +293,7 @@ impl MimoImc {
         let mut d_hat = vec![Signal::zero(); n];
         if c_q.is_some() {
             let mut y_dob = vec![Signal::zero(); n];
-            for (i, j, g) in &model_el {
+            for (i, j, g) in &observer_el {
                 let input = net.input(channel(find(Source::PlantInput, g.delay), *j));
                 let out = net.chain(&rational(g).cascade(), input);
                 y_dob[*i] = y_dob[*i].clone() + out;

@@ -35,8 +35,75 @@ pub fn roots(p: &[f64]) -> Vec<Complex64> {
             r.im = 0.0;
         }
     }
-    out.extend(found);
+    out.extend(merge_multiple_roots(&p, found));
     out
+}
+
+/// Eigenvalues of a companion matrix scatter an m-fold root into a cluster of radius about
+/// ε^{1/m} (7e-4 relative for the fifth-order IMC filters of §6.4), while the cluster's mean is
+/// accurate to rounding. A cluster is replaced by its mean when the polynomial rebuilt that
+/// way has the coefficients of `p` to rounding, so close but distinct roots stay apart.
+fn merge_multiple_roots(p: &[f64], found: Vec<Complex64>) -> Vec<Complex64> {
+    let n = found.len();
+    let mut cluster_of: Vec<usize> = (0..n).collect();
+    for i in 0..n {
+        for j in 0..i {
+            let scale = found[i].norm().max(found[j].norm()).max(1e-300);
+            if (found[i] - found[j]).norm() <= 1e-2 * scale {
+                let (a, b) = (cluster_of[i], cluster_of[j]);
+                for c in cluster_of.iter_mut() {
+                    if *c == a {
+                        *c = b;
+                    }
+                }
+            }
+        }
+    }
+    let mut merged = found.clone();
+    for c in 0..n {
+        let members: Vec<usize> = (0..n).filter(|&k| cluster_of[k] == c).collect();
+        if members.len() < 2 {
+            continue;
+        }
+        let mean = members.iter().map(|&k| found[k]).sum::<Complex64>() / members.len() as f64;
+        let mut candidate = merged.clone();
+        for &k in &members {
+            candidate[k] = if mean.im.abs() <= 1e-12 * mean.norm() {
+                Complex64::new(mean.re, 0.0)
+            } else {
+                mean
+            };
+        }
+        if reproduces(p, &candidate) {
+            merged = candidate;
+        }
+    }
+    merged
+}
+
+/// Whether the monic polynomial with `roots` equals `p`/p₀ to rounding, coefficient by
+/// coefficient (measured against the expansion of the roots' magnitudes, which bounds the
+/// cancellation in each coefficient).
+fn reproduces(p: &[f64], roots: &[Complex64]) -> bool {
+    let mut rebuilt = vec![Complex64::new(1.0, 0.0)];
+    let mut bound = vec![1.0f64];
+    for r in roots {
+        let mut next = vec![Complex64::new(0.0, 0.0); rebuilt.len() + 1];
+        let mut next_bound = vec![0.0; bound.len() + 1];
+        for (k, c) in rebuilt.iter().enumerate() {
+            next[k] += c;
+            next[k + 1] -= c * r;
+            next_bound[k] += bound[k];
+            next_bound[k + 1] += bound[k] * r.norm();
+        }
+        rebuilt = next;
+        bound = next_bound;
+    }
+    rebuilt
+        .iter()
+        .zip(p)
+        .zip(&bound)
+        .all(|((c, q), b)| (c - q / p[0]).norm() <= 1e-10 * b)
 }
 
 /// A real factor of a polynomial: (s − r) or (s² − 2 Re(r) s + |r|²).
@@ -133,5 +200,25 @@ mod tests {
         assert_eq!(f.iter().filter(|x| x.degree() == 2).count(), 1);
         assert_eq!(roots(&[2.0, 0.0, 0.0]), vec![Complex64::new(0.0, 0.0); 2]);
         assert!(roots(&[3.0]).is_empty());
+    }
+
+    #[test]
+    fn repeated_roots_are_recovered_to_rounding() {
+        // (10 s + 1)^5 (2 s + 1): the five-fold root −0.1 comes back exactly, −0.5 stays apart.
+        let mut p = vec![2.0, 1.0];
+        for _ in 0..5 {
+            p = crate::tf::poly_mul(&p, &[10.0, 1.0]);
+        }
+        let r = roots(&p);
+        let fold = r
+            .iter()
+            .filter(|z| (z.re + 0.1).abs() < 1e-12 && z.im == 0.0);
+        assert_eq!(fold.count(), 5, "{r:?}");
+        assert!(r.iter().any(|z| (z.re + 0.5).abs() < 1e-12));
+        // Close but distinct roots (−1 and −1.001) are not merged.
+        let q = crate::tf::poly_mul(&[1.0, 1.0], &[1.0, 1.001]);
+        let r = roots(&q);
+        assert!(r.iter().any(|z| (z.re + 1.001).abs() < 1e-12), "{r:?}");
+        assert!(r.iter().any(|z| (z.re + 1.0).abs() < 1e-12), "{r:?}");
     }
 }

@@ -88,30 +88,57 @@ fn the_product_g_c_is_diagonal_at_low_frequency() {
 }
 
 #[test]
-fn non_causal_pairings_and_non_fopdt_elements_are_refused() {
+fn non_causal_pairings_move_the_dead_time_into_the_diagonal() {
+    // Swapped dead times: C12 = −(G12/G11)·C22 would need e^{+60s}; as in §6.4.1 (Q2), C22
+    // takes e^{-60s} instead and the product G·C stays diagonal.
     let f = |k, t, d| Some(TransferFunction::fopdt(k, t, d).unwrap());
     let swapped = TfMatrix::new(vec![
         vec![f(0.6, 256.0, 120.0), f(0.41, 256.0, 60.0)],
         vec![f(0.42, 186.0, 120.0), f(0.56, 186.0, 60.0)],
     ])
     .unwrap();
-    let e = direct_2x2(&swapped, [53.0, 39.0]).unwrap_err();
-    assert!(
-        e.to_string().contains("C12") && e.to_string().contains("negative dead time"),
-        "{e}"
-    );
-    let second_order = TfMatrix::new(vec![
-        vec![
-            Some(TransferFunction::new("g", &[1.0], &[1.0, 2.0, 1.0], 0.0).unwrap()),
-            f(0.41, 256.0, 120.0),
-        ],
+    let c = direct_2x2(&swapped, [53.0, 39.0]).unwrap();
+    assert_eq!(c.element(1, 1).unwrap().delay, 60.0);
+    assert_eq!(c.element(0, 1).unwrap().delay, 0.0);
+    for w in [1e-4, 1e-3, 1e-2, 1e-1] {
+        let gc = swapped.eval(Complex64::new(0.0, w)) * c.eval(Complex64::new(0.0, w));
+        let scale = gc[(0, 0)].norm() + gc[(1, 1)].norm();
+        assert!(
+            gc[(0, 1)].norm() < 1e-12 * scale && gc[(1, 0)].norm() < 1e-12 * scale,
+            "{gc}"
+        );
+    }
+}
+
+#[test]
+fn unsuitable_models_are_refused_naming_the_element() {
+    let f = |k, t, d| Some(TransferFunction::fopdt(k, t, d).unwrap());
+    let tf = |num: &[f64], den: &[f64]| Some(TransferFunction::new("g", num, den, 0.0).unwrap());
+    let unstable = TfMatrix::new(vec![
+        vec![tf(&[1.0], &[1.0, -2.0, 1.0]), f(0.41, 256.0, 120.0)],
         vec![f(0.42, 186.0, 120.0), f(0.56, 186.0, 60.0)],
     ])
     .unwrap();
-    assert!(direct_2x2(&second_order, [53.0, 39.0])
+    let e = direct_2x2(&unstable, [53.0, 39.0]).unwrap_err().to_string();
+    assert!(e.contains("G11") && e.contains("unstable"), "{e}");
+    let unstable_coupling = TfMatrix::new(vec![
+        vec![f(0.6, 256.0, 60.0), tf(&[1.0], &[1.0, -1.0])],
+        vec![f(0.42, 186.0, 120.0), f(0.56, 186.0, 60.0)],
+    ])
+    .unwrap();
+    let e = direct_2x2(&unstable_coupling, [53.0, 39.0])
         .unwrap_err()
-        .to_string()
-        .contains("G11"));
+        .to_string();
+    assert!(e.contains("G12") && e.contains("unstable"), "{e}");
+    let zero_gain = TfMatrix::new(vec![
+        vec![f(0.6, 256.0, 60.0), f(0.41, 256.0, 120.0)],
+        vec![f(0.42, 186.0, 120.0), tf(&[1.0, 0.0], &[1.0, 2.0, 1.0])],
+    ])
+    .unwrap();
+    let e = direct_2x2(&zero_gain, [53.0, 39.0])
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("G22") && e.contains("imaginary axis"), "{e}");
     let singular = TfMatrix::new(vec![
         vec![f(1.0, 1.0, 0.0), f(1.0, 1.0, 0.0)],
         vec![f(1.0, 1.0, 0.0), f(1.0, 1.0, 0.0)],
@@ -122,6 +149,91 @@ fn non_causal_pairings_and_non_fopdt_elements_are_refused() {
         .to_string()
         .contains("singular"));
     assert!(direct_2x2(&four_tank(), [0.0, 39.0]).is_err());
+    let missing = TfMatrix::new(vec![
+        vec![f(0.6, 256.0, 60.0), None],
+        vec![f(0.42, 186.0, 120.0), f(0.56, 186.0, 60.0)],
+    ])
+    .unwrap();
+    assert!(direct_2x2(&missing, [1.0, 1.0])
+        .unwrap_err()
+        .to_string()
+        .contains("G12"));
+}
+
+/// The grinding-circuit model G_m of §6.4.1 (Zhou 2012).
+fn grinding_model() -> TfMatrix {
+    let e = |k: f64, num: &[f64], den: [f64; 2], d: f64| {
+        let den = quell_control::tf::poly_mul(&[den[0], 1.0], &[den[1], 1.0]);
+        let num: Vec<f64> = num.iter().map(|x| x * k).collect();
+        Some(TransferFunction::new("g", &num, &den, d).unwrap())
+    };
+    TfMatrix::new(vec![
+        vec![
+            e(-0.5, &[-2.2, 1.0], [1.2, 20.0], 8.5),
+            e(0.057, &[70.0, 1.0], [1.8, 17.0], 1.5),
+        ],
+        vec![
+            e(2.67, &[1.0], [14.0, 2.0], 6.0),
+            e(0.91, &[-4.8, 1.0], [3.6, 2.2], 0.8),
+        ],
+    ])
+    .unwrap()
+}
+
+#[test]
+fn grinding_circuit_controllers_of_section_6_4_1() {
+    // Printed (λ1 = 10, λ2 = 5 as in §6.4.2), Δ = 1.3345:
+    //   C11 = −1.4987 (1.2s+1)(20s+1)(4.25s+1)²(−4.8s+1)/(λ1 s+1)⁵,
+    //   C22 = 0.8235 (3.6s+1)(2.2s+1)(0.4s+1)²(−2.2s+1) e^{-7s}/(λ2 s+1)⁵,
+    //   C12 = 0.0939 (70s+1)(1.2s+1)(20s+1)(3.6s+1)(2.2s+1)(0.4s+1)²/((1.8s+1)(17s+1)(λ1 s+1)⁵),
+    //   C21 = 4.3973 (3.6s+1)(2.2s+1)(1.2s+1)(20s+1)(4.25s+1)²e^{-5.25s}/((14s+1)(2s+1)(λ1 s+1)⁵).
+    // Two misprints: C12 = −(G12/G11)·C22 carries C22's filter, (λ2 s+1)⁵, not (λ1 s+1)⁵; and
+    // C21's dead time is θ21 − θ22 = 6 − 0.8 = 5.2 s, not 5.25 s. With both corrected the
+    // printed controllers agree with ours to the print rounding of their constants; as printed,
+    // C12 and C21 differ by far more.
+    let (l1, l2) = (10.0, 5.0);
+    let g = grinding_model();
+    let delta: f64 = 1.0 - 0.057 * 2.67 / (-0.5 * 0.91);
+    assert!((delta - 1.3345).abs() < 5e-5, "Δ = {delta}");
+    let c = direct_2x2(&g, [l1, l2]).unwrap();
+    let printed = |s: Complex64, c12_filter: f64, c21_delay: f64| {
+        let p = |t: f64| s * t + 1.0;
+        let d = |t: f64| (-s * t).exp();
+        [
+            -1.4987 * p(1.2) * p(20.0) * p(4.25).powi(2) * p(-4.8) / p(l1).powi(5),
+            0.0939 * p(70.0) * p(1.2) * p(20.0) * p(3.6) * p(2.2) * p(0.4).powi(2)
+                / (p(1.8) * p(17.0) * p(c12_filter).powi(5)),
+            4.3973 * p(3.6) * p(2.2) * p(1.2) * p(20.0) * p(4.25).powi(2) * d(c21_delay)
+                / (p(14.0) * p(2.0) * p(l1).powi(5)),
+            0.8235 * p(3.6) * p(2.2) * p(0.4).powi(2) * p(-2.2) * d(7.0) / p(l2).powi(5),
+        ]
+    };
+    let mut misprint = [0.0f64; 4];
+    for s in grid() {
+        let ours = [(0, 0), (0, 1), (1, 0), (1, 1)].map(|(i, j)| c.element(i, j).unwrap().eval(s));
+        for (k, (a, b)) in ours.iter().zip(printed(s, l2, 5.2)).enumerate() {
+            let rel = (a - b).norm() / b.norm();
+            // Half a unit in the last printed digit of 0.0939 is 5.3e-4 relative.
+            assert!(rel < 5.4e-4, "element {k} at ω = {}: {rel:e}", s.im);
+        }
+        for (k, (a, b)) in ours.iter().zip(printed(s, l1, 5.25)).enumerate() {
+            misprint[k] = misprint[k].max((a - b).norm() / b.norm());
+        }
+    }
+    assert!(misprint[1] > 0.5 && misprint[2] > 0.01, "{misprint:?}");
+    // The exact design decouples exactly: G·C is diagonal at every frequency.
+    for s in grid() {
+        let gc = g.eval(s) * c.eval(s);
+        let scale = gc[(0, 0)].norm() + gc[(1, 1)].norm();
+        assert!(gc[(0, 1)].norm() < 1e-12 * scale && gc[(1, 0)].norm() < 1e-12 * scale);
+    }
+    // Fifth-order filters: C's cascade realization keeps the five-fold pole.
+    let poles = c.element(0, 0).unwrap().poles();
+    assert_eq!(
+        poles.iter().filter(|p| (p.re + 0.1).abs() < 1e-12).count(),
+        5,
+        "{poles:?}"
+    );
 }
 
 #[test]
@@ -315,4 +427,51 @@ fn the_mimo_dob_estimates_constant_input_disturbances() {
         (y[0] - 1.0).abs() < 1e-6 && (y[1] - 0.5).abs() < 1e-6,
         "y = {y:?}"
     );
+}
+
+#[test]
+fn the_improved_mimo_dob_of_section_6_4_1_estimates_constant_input_disturbances() {
+    // Model-matched grinding circuit, IMC (λ = 10, 5) + improved MIMO DOB (a = 25): the
+    // printed Q11 and K11, and constant disturbances at both inputs give D̂ → d and y → 0
+    // (at rest y = 0 forces u = −d, and D̂ = K(y − diag(G) u) → d at s = 0).
+    use quell_control::mimo_imc::{MimoImc, Observer};
+    let g = grinding_model();
+    let c = direct_2x2(&g, [10.0, 5.0]).unwrap();
+    let observer = Observer::improved(&g, &[25.0, 25.0]).unwrap();
+    for s in grid() {
+        let p = |t: f64| s * t + 1.0;
+        let k11 = -2.0 * p(1.2) * p(20.0) / (p(2.2) * p(25.0));
+        let ours = observer.inverse.element(0, 0).unwrap().eval(s);
+        assert!(
+            (ours - k11).norm() < 1e-12 * k11.norm(),
+            "K11 at ω = {}",
+            s.im
+        );
+        let k22 = p(3.6) * p(2.2) / (0.91 * p(4.8) * p(25.0));
+        let ours = observer.inverse.element(1, 1).unwrap().eval(s);
+        assert!(
+            (ours - k22).norm() < 1e-12 * k22.norm(),
+            "K22 at ω = {}",
+            s.im
+        );
+    }
+    assert!(observer.inverse.element(0, 1).is_none() && observer.model.element(1, 0).is_none());
+    let mut controller =
+        MimoImc::build_with_prefilter(&c, None, &g, Some(&observer), None).unwrap();
+    let mut plant = g.simulation().unwrap();
+    let (h, d) = (0.05, [0.3, -0.2]);
+    let mut last = None;
+    for n in 0..40_000 {
+        let t = n as f64 * h;
+        let y = plant.outputs(t, &[0.0, 0.0]);
+        let out = controller.outputs(t, &[0.0, 0.0], &y);
+        last = Some((y.clone(), out.d_hat.clone()));
+        controller.step(t, h, &[0.0, 0.0], &y);
+        plant.step(t, h, &[out.u[0] + d[0], out.u[1] + d[1]]);
+    }
+    let (y, d_hat) = last.unwrap();
+    for i in 0..2 {
+        assert!((d_hat[i] - d[i]).abs() < 1e-8, "D̂ = {d_hat:?}");
+        assert!(y[i].abs() < 1e-8, "y = {y:?}");
+    }
 }

@@ -4,11 +4,13 @@
 //! predecessor's printed controller).
 //!
 //! ```toml
-//! kind = "decoupling-direct"          # or "decoupling-inverted", "imc-matrix"
+//! kind = "decoupling-direct"          # or "decoupling-inverted", "imc-matrix", "mimo-aadc"
 //! name = "FourTankDirect"
 //! inputs = ["u1", "u2"]               # plant inputs (the controller's outputs)
 //! outputs = ["y1", "y2"]              # plant outputs (the controller's measurements)
 //! lambda = [53.0, 39.0]               # decoupling-*: filter time constant per loop
+//! dob_lambda = [25.0, 25.0]           # optional MIMO DOB (required for mimo-aadc)
+//! dob_structure = "improved"          # "full" (default, §6.2-6.3) or "improved" (§6.4.1)
 //! [[model]]                           # G_m elements, as in plant specs
 //! output = "y1"
 //! input = "u1"
@@ -24,10 +26,12 @@
 //!
 //! The FMU's inputs are `r_<output>` and `<output>`; its outputs `<input>` (u) and
 //! `e_<output>` (the IMC errors r − y + G_m u). The filter time constants of the
-//! decoupling kinds are the parameters `lambda_<output>`.
+//! decoupling kinds are the parameters `lambda_<output>`; with a DOB, `dob_lambda_<output>`
+//! and `dob_enabled` (false: the same FMU runs as IMC alone) are parameters too, and the
+//! estimates are outputs `d_hat_<input>`.
 
 use quell_control::decoupling::{direct_2x2, inverted_2x2};
-use quell_control::mimo_imc::MimoImc;
+use quell_control::mimo_imc::{MimoImc, Observer};
 use quell_control::tf::TransferFunction;
 use quell_control::tfm::{ElementSpec, TfMatrix};
 use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
@@ -43,6 +47,21 @@ pub enum MimoKind {
     DecouplingInverted,
     /// A controller matrix given in the spec.
     ImcMatrix,
+    /// The MIMO AADC of §6.2 (Fig. 6.2.2): the direct decoupling design with a MIMO DOB;
+    /// `dob_lambda` is required.
+    MimoAadc,
+}
+
+/// Which MIMO disturbance observer a spec with `dob_lambda` builds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DobStructure {
+    /// D̂ = C_Q (y − G_m u), C_Q the direct-method inverse with the DOB filters (§6.2, §6.3).
+    #[default]
+    Full,
+    /// The improved MIMO DOB of §6.4.1 (Zhou 2012): diagonal Q with the all-pass and dead time
+    /// of each diagonal element, K = Q diag(G_ii)⁻¹.
+    Improved,
 }
 
 /// A MIMO controller spec (see the module documentation).
@@ -78,6 +97,9 @@ pub struct MimoControllerSpec {
     /// observer's inverse is the direct-method inverse of the model with these filters.
     #[serde(default)]
     pub dob_lambda: Vec<f64>,
+    /// The observer structure (`full`, the default, or `improved`).
+    #[serde(default)]
+    pub dob_structure: DobStructure,
     /// Optional command modifier applied to every setpoint (§5.5.2 (B)): num and den,
     /// highest power first, no dead time.
     #[serde(default)]
@@ -129,7 +151,7 @@ impl MimoControllerSpec {
             })
         };
         match self.kind {
-            MimoKind::DecouplingDirect => Ok((
+            MimoKind::DecouplingDirect | MimoKind::MimoAadc => Ok((
                 direct_2x2(&self.model_matrix()?, two()?).map_err(|e| e.to_string())?,
                 None,
             )),
@@ -147,17 +169,24 @@ impl MimoControllerSpec {
         }
     }
 
-    /// The observer inverse C_Q for filter time constants `lambda`, if the spec has a DOB.
-    pub fn observer_matrix(&self, lambda: &[f64]) -> Result<Option<TfMatrix>, String> {
+    /// The observer for filter time constants `lambda`, if the spec has a DOB.
+    pub fn observer(&self, lambda: &[f64]) -> Result<Option<Observer>, String> {
         if self.dob_lambda.is_empty() {
             return Ok(None);
         }
-        let l: [f64; 2] = lambda
-            .try_into()
-            .map_err(|_| format!("dob_lambda needs two values, got {}", lambda.len()))?;
-        Ok(Some(
-            direct_2x2(&self.model_matrix()?, l).map_err(|e| format!("DOB: {e}"))?,
-        ))
+        let model = self.model_matrix()?;
+        match self.dob_structure {
+            DobStructure::Full => {
+                let l: [f64; 2] = lambda
+                    .try_into()
+                    .map_err(|_| format!("dob_lambda needs two values, got {}", lambda.len()))?;
+                let inverse = direct_2x2(&model, l).map_err(|e| format!("DOB: {e}"))?;
+                Ok(Some(Observer::full(&inverse, &model)))
+            }
+            DobStructure::Improved => Observer::improved(&model, lambda)
+                .map(Some)
+                .map_err(|e| format!("DOB: {e}")),
+        }
     }
 }
 
@@ -174,6 +203,18 @@ impl SpecFile for MimoControllerSpec {
         if self.kind == MimoKind::ImcMatrix && self.controller.is_empty() {
             return Err("imc-matrix needs [[controller]] elements".into());
         }
+        if self.kind == MimoKind::MimoAadc && self.dob_lambda.is_empty() {
+            return Err(
+                "mimo-aadc needs dob_lambda (one DOB filter time constant per loop)".into(),
+            );
+        }
+        if !self.dob_lambda.is_empty() && self.dob_lambda.len() != self.outputs.len() {
+            return Err(format!(
+                "dob_lambda has {} values for {} loops",
+                self.dob_lambda.len(),
+                self.outputs.len()
+            ));
+        }
         let mut names: Vec<String> = Vec::new();
         for v in variables(self) {
             if names.contains(&v.name) {
@@ -182,7 +223,7 @@ impl SpecFile for MimoControllerSpec {
             names.push(v.name);
         }
         let (c, k) = self.controller_matrix(&self.lambda)?;
-        let q = self.observer_matrix(&self.dob_lambda)?;
+        let q = self.observer(&self.dob_lambda)?;
         let p = self
             .prefilter
             .as_ref()
@@ -357,7 +398,7 @@ impl Model for MimoSpecController {
             let l: Vec<f64> = (0..spec.dob_lambda.len() as u32)
                 .map(|i| values.real(vr::DOB_LAMBDA + i))
                 .collect();
-            spec.observer_matrix(&l)?
+            spec.observer(&l)?
         } else {
             None
         };
