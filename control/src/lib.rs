@@ -1,5 +1,6 @@
 //! Quell's control algorithms as plain Rust: linear blocks, dead time, filters, IMC designs,
-//! disturbance observers and their AADC/MAADC compositions (Dasgupta, chapters 3-4).
+//! disturbance observers, decoupling designs (P and V structure) and their AADC/MAADC
+//! compositions, SISO and MIMO (Dasgupta, chapters 3-6).
 //!
 //! Nothing here knows about FMI: a controller is a [`network::Network`] of linear blocks whose
 //! inputs are held constant between sample instants (exactly what a Co-Simulation master
@@ -24,5 +25,6 @@ pub mod siso;
 pub mod statespace;
 pub mod tf;
 pub mod tfm;
+pub mod vstructure;
 
 pub use error::DesignError;

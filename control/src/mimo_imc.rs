@@ -22,6 +22,7 @@ use crate::history::HeldHistory;
 use crate::network::{NetworkBuilder, Signal};
 use crate::tf::TransferFunction;
 use crate::tfm::TfMatrix;
+use crate::vstructure::VSource;
 use serde::{Deserialize, Serialize};
 
 /// Outputs of the controller at one instant.
@@ -46,6 +47,8 @@ enum Source {
     Error,
     /// Observer input y − G_m u.
     Residual,
+    /// Internal model output ŷ (the couplings of a V-structure model).
+    ModelOutput,
 }
 
 const OUT_U: usize = 0;
@@ -53,6 +56,7 @@ const OUT_E: usize = 1;
 const OUT_UC: usize = 2;
 const OUT_V: usize = 3;
 const OUT_DHAT: usize = 4;
+const OUT_YM: usize = 5;
 
 /// A MIMO disturbance observer D̂ = C_Q·(y − G_o·u): its inverse C_Q and the model G_o whose
 /// residual it filters.
@@ -114,6 +118,7 @@ pub struct MimoImc {
     n: usize,
     groups: Vec<Source>,
     dob: bool,
+    max_substep: f64,
 }
 
 type Elements = Vec<(usize, usize, TransferFunction)>;
@@ -185,6 +190,16 @@ impl MimoImc {
         Self::build_with_prefilter(c, k, model, observer.as_ref(), None)
     }
 
+    /// The IMC of a V-structure model (§5.6): u = C (r − y + ŷ) with ŷ the V-form model
+    /// ([`crate::vstructure`]), whose coupling signals are held over internal substeps of at
+    /// most `max_substep`.
+    pub fn v_structure(c: &TfMatrix, model: &TfMatrix, max_substep: f64) -> Result<Self, DesignError> {
+        crate::imc::check_positive("max_substep", max_substep)?;
+        let mut imc = Self::build_general(c, None, model, true, None, None)?;
+        imc.max_substep = max_substep;
+        Ok(imc)
+    }
+
     /// As [`MimoImc::build`] with a command modifier (§5.5.2 (B), Fig. 5.5.17): every
     /// setpoint passes through the delay-free `prefilter` before it enters the loop.
     pub fn build_with_prefilter(
@@ -194,6 +209,20 @@ impl MimoImc {
         observer: Option<&Observer>,
         prefilter: Option<&TransferFunction>,
     ) -> Result<Self, DesignError> {
+        Self::build_general(c, k, model, false, observer, prefilter)
+    }
+
+    fn build_general(
+        c: &TfMatrix,
+        k: Option<&TfMatrix>,
+        model: &TfMatrix,
+        v_model: bool,
+        observer: Option<&Observer>,
+        prefilter: Option<&TransferFunction>,
+    ) -> Result<Self, DesignError> {
+        if v_model {
+            crate::vstructure::check_v(model)?;
+        }
         let c_q = observer.map(|o| &o.inverse);
         if prefilter.is_some_and(|p| p.delay != 0.0) {
             return Err(DesignError::Degenerate {
@@ -215,7 +244,8 @@ impl MimoImc {
         let observer_el = observer.map(|o| elements(&o.model)).unwrap_or_default();
         let k_el = k.map(elements).unwrap_or_default();
         let q_el = c_q.map(elements).unwrap_or_default();
-        for (i, j, g) in model_el.iter().chain(&observer_el) {
+        let p_model_el = if v_model { &[][..] } else { &model_el[..] };
+        for (i, j, g) in p_model_el.iter().chain(&observer_el) {
             if g.relative_degree() == 0 {
                 return Err(DesignError::Degenerate {
                     element: format!("G_m{}{}", i + 1, j + 1),
@@ -233,7 +263,19 @@ impl MimoImc {
         }
         // Every delayed element needs a channel group; list them first (they fix the inputs).
         let mut groups = Groups { list: Vec::new() };
-        for (_, _, g) in model_el.iter().chain(&k_el) {
+        if v_model {
+            for (source, delay) in crate::vstructure::v_groups(model) {
+                match source {
+                    VSource::Input => groups.group(Source::ControllerOutput, delay),
+                    VSource::Output => groups.group(Source::ModelOutput, delay),
+                };
+            }
+        } else {
+            for (_, _, g) in &model_el {
+                groups.group(Source::ControllerOutput, g.delay);
+            }
+        }
+        for (_, _, g) in &k_el {
             groups.group(Source::ControllerOutput, g.delay);
         }
         for (_, _, g) in &observer_el {
@@ -259,10 +301,20 @@ impl MimoImc {
         };
         // Internal model of the IMC, driven by u_c.
         let mut y_model = vec![Signal::zero(); n];
-        for (i, j, g) in &model_el {
-            let input = net.input(channel(find(Source::ControllerOutput, g.delay), *j));
-            let out = net.chain(&rational(g).cascade(), input);
-            y_model[*i] = y_model[*i].clone() + out;
+        if v_model {
+            y_model = crate::vstructure::v_outputs(&mut net, model, |net, source, delay, j| {
+                let source = match source {
+                    VSource::Input => Source::ControllerOutput,
+                    VSource::Output => Source::ModelOutput,
+                };
+                net.input(channel(find(source, delay), j))
+            });
+        } else {
+            for (i, j, g) in &model_el {
+                let input = net.input(channel(find(Source::ControllerOutput, g.delay), *j));
+                let out = net.chain(&rational(g).cascade(), input);
+                y_model[*i] = y_model[*i].clone() + out;
+            }
         }
         let setpoints: Vec<Signal> = (0..n)
             .map(|i| match prefilter {
@@ -312,7 +364,10 @@ impl MimoImc {
             }
         }
         let u: Vec<Signal> = (0..n).map(|i| u_c[i].clone() - d_hat[i].clone()).collect();
-        let outputs: Vec<Signal> = [u, e, u_c, v, d_hat].into_iter().flatten().collect();
+        let outputs: Vec<Signal> = [u, e, u_c, v, d_hat, y_model]
+            .into_iter()
+            .flatten()
+            .collect();
         let histories = list
             .iter()
             .map(|(_, d)| HeldHistory::new(*d, vec![0.0; n]))
@@ -322,6 +377,7 @@ impl MimoImc {
             n,
             groups: list.into_iter().map(|(s, _)| s).collect(),
             dob: c_q.is_some(),
+            max_substep: f64::INFINITY,
         })
     }
 
@@ -344,24 +400,35 @@ impl MimoImc {
         }
     }
 
-    /// Advances from `t` to `t + h` with `r` and `y` held.
+    /// Advances from `t` to `t + h` with `r` and `y` held (in internal substeps of at most
+    /// the V-structure's `max_substep`; one step otherwise).
     pub fn step(&mut self, t: f64, h: f64, r: &[f64], y: &[f64]) {
         let w: Vec<f64> = r.iter().chain(y).copied().collect();
-        let z: Vec<f64> = self.system.outputs(t, &w).iter().copied().collect();
-        let values: Vec<Vec<f64>> = self
-            .groups
-            .iter()
-            .map(|s| {
-                let k = match s {
-                    Source::ControllerOutput => OUT_UC,
-                    Source::PlantInput => OUT_U,
-                    Source::Error => OUT_E,
-                    Source::Residual => OUT_V,
-                };
-                Self::block(&z, self.n, k)
-            })
-            .collect();
-        let entering: Vec<&[f64]> = values.iter().map(Vec::as_slice).collect();
-        self.system.step_groups(t, h, &w, &entering);
+        let substeps = if self.max_substep.is_finite() {
+            (h / self.max_substep).ceil().max(1.0) as usize
+        } else {
+            1
+        };
+        let dt = h / substeps as f64;
+        for step in 0..substeps {
+            let tk = t + step as f64 * dt;
+            let z: Vec<f64> = self.system.outputs(tk, &w).iter().copied().collect();
+            let values: Vec<Vec<f64>> = self
+                .groups
+                .iter()
+                .map(|s| {
+                    let k = match s {
+                        Source::ControllerOutput => OUT_UC,
+                        Source::PlantInput => OUT_U,
+                        Source::Error => OUT_E,
+                        Source::Residual => OUT_V,
+                        Source::ModelOutput => OUT_YM,
+                    };
+                    Self::block(&z, self.n, k)
+                })
+                .collect();
+            let entering: Vec<&[f64]> = values.iter().map(Vec::as_slice).collect();
+            self.system.step_groups(tk, dt, &w, &entering);
+        }
     }
 }
