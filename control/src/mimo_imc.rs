@@ -193,7 +193,11 @@ impl MimoImc {
     /// The IMC of a V-structure model (§5.6): u = C (r − y + ŷ) with ŷ the V-form model
     /// ([`crate::vstructure`]), whose coupling signals are held over internal substeps of at
     /// most `max_substep`.
-    pub fn v_structure(c: &TfMatrix, model: &TfMatrix, max_substep: f64) -> Result<Self, DesignError> {
+    pub fn v_structure(
+        c: &TfMatrix,
+        model: &TfMatrix,
+        max_substep: f64,
+    ) -> Result<Self, DesignError> {
         crate::imc::check_positive("max_substep", max_substep)?;
         let mut imc = Self::build_general(c, None, model, true, None, None)?;
         imc.max_substep = max_substep;

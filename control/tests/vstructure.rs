@@ -52,7 +52,10 @@ fn the_v_design_decouples_the_v_structure_model_exactly_but_not_a_p_structure_on
     for s in grid() {
         let gc = equivalent_response(&g, s).unwrap() * c.eval(s);
         let diag = gc[(0, 0)].norm() + gc[(1, 1)].norm();
-        assert!(gc[(0, 1)].norm() < 1e-12 * diag && gc[(1, 0)].norm() < 1e-12 * diag, "{gc}");
+        assert!(
+            gc[(0, 1)].norm() < 1e-12 * diag && gc[(1, 0)].norm() < 1e-12 * diag,
+            "{gc}"
+        );
         // Loop i: g_ii⁺ q_i = e^{-60s}/(λ_i s + 1).
         let h11 = (-s * 60.0).exp() / (s * 89.0 + 1.0);
         assert!((gc[(0, 0)] - h11).norm() < 1e-12 * h11.norm());
@@ -84,9 +87,15 @@ fn v_simulation_settles_at_the_equivalent_gain_and_converges_at_first_order() {
     };
     let settled = run(0.5, 20000.0);
     for i in 0..2 {
-        assert!((settled[i] - expected[i]).abs() < 1e-9, "{settled:?} vs {expected:?}");
+        assert!(
+            (settled[i] - expected[i]).abs() < 1e-9,
+            "{settled:?} vs {expected:?}"
+        );
     }
-    let y: Vec<f64> = [0.4, 0.2, 0.1, 0.05].iter().map(|h| run(*h, 600.0)[1]).collect();
+    let y: Vec<f64> = [0.4, 0.2, 0.1, 0.05]
+        .iter()
+        .map(|h| run(*h, 600.0)[1])
+        .collect();
     let (d1, d2, d3) = (y[0] - y[1], y[1] - y[2], y[2] - y[3]);
     println!("y2(600) = {y:?}, differences {d1:e} {d2:e} {d3:e}");
     assert!(d1.abs() > 1e-9, "the substep must matter: {y:?}");
@@ -118,7 +127,10 @@ fn v_structure_imc_tracks_rejects_and_decouples_the_v_plant() {
         }
     }
     assert!((y[0] - 1.0).abs() < 1e-6 && y[1].abs() < 1e-6, "y = {y:?}");
-    assert!(peak_y2 < 1e-3, "coupling into y2 before the disturbance: {peak_y2}");
+    assert!(
+        peak_y2 < 1e-3,
+        "coupling into y2 before the disturbance: {peak_y2}"
+    );
 }
 
 #[test]

@@ -21,8 +21,13 @@
 //! Per element the parameters `time_scale_<output>_<input>` (G_ij(k s)),
 //! `gain_scale_<output>_<input>` and `delay_<output>_<input>` give the one-at-a-time
 //! robustness runs of the thesis.
+//!
+//! `structure = "v"` reads the elements as the g_ij of a V-structure (V canonical) plant,
+//! y_i = g_ii·(u_i + Σ_{j≠i} g_ij·y_j) (§5.6; [`quell_control::vstructure`]); its couplings are
+//! held over internal substeps of at most `max_substep` seconds (default 0.1).
 
 use quell_control::tfm::{ElementSpec, MimoSimulation, Perturbation, TfMatrix};
+use quell_control::vstructure::VSimulation;
 use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
 use serde::{Deserialize, Serialize};
 
@@ -47,6 +52,60 @@ pub struct MimoPlantSpec {
     pub outputs: Vec<String>,
     /// The non-zero elements.
     pub elements: Vec<ElementSpec>,
+    /// How the elements couple: `p` (y = G u, the default) or `v` (V canonical form).
+    #[serde(default)]
+    pub structure: Structure,
+    /// V structure: the longest internal substep in seconds (default 0.1).
+    #[serde(default)]
+    pub max_substep: Option<f64>,
+}
+
+/// How the elements of a MIMO plant spec couple.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Structure {
+    /// P canonical form: y = G u.
+    #[default]
+    P,
+    /// V canonical form: y_i = g_ii (u_i + Σ_{j≠i} g_ij y_j).
+    V,
+}
+
+/// The default longest substep of a V-structure plant, in seconds.
+pub const DEFAULT_MAX_SUBSTEP: f64 = 0.1;
+
+/// A running plant of either structure.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+enum Simulation {
+    P(MimoSimulation),
+    V(VSimulation),
+}
+
+impl Simulation {
+    fn new(spec: &MimoPlantSpec, matrix: &TfMatrix) -> Result<Self, String> {
+        match spec.structure {
+            Structure::P => matrix.simulation().map(Self::P),
+            Structure::V => {
+                VSimulation::new(matrix, spec.max_substep.unwrap_or(DEFAULT_MAX_SUBSTEP))
+                    .map(Self::V)
+            }
+        }
+        .map_err(|e| e.to_string())
+    }
+
+    fn outputs(&self, t: f64, u: &[f64]) -> Vec<f64> {
+        match self {
+            Self::P(s) => s.outputs(t, u),
+            Self::V(s) => s.outputs(t, u),
+        }
+    }
+
+    fn step(&mut self, t: f64, h: f64, u: &[f64]) {
+        match self {
+            Self::P(s) => s.step(t, h, u),
+            Self::V(s) => s.step(t, h, u),
+        }
+    }
 }
 
 impl MimoPlantSpec {
@@ -82,7 +141,12 @@ impl SpecFile for MimoPlantSpec {
         if self.inputs.is_empty() || self.outputs.is_empty() {
             return Err("inputs and outputs must not be empty".into());
         }
-        self.matrix(|_, _| None)?;
+        if self.structure == Structure::P && self.max_substep.is_some() {
+            return Err(
+                "max_substep applies to V-structure plants only (structure = \"v\")".into(),
+            );
+        }
+        Simulation::new(self, &self.matrix(|_, _| None)?)?;
         let mut names: Vec<String> = Vec::new();
         for v in variable_names(self) {
             if names.contains(&v) {
@@ -231,7 +295,7 @@ fn variables(spec: &MimoPlantSpec) -> Vec<Variable> {
 /// The spec-driven MIMO plant.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct MimoSpecPlant {
-    simulation: MimoSimulation,
+    simulation: Simulation,
     inputs: usize,
     outputs: usize,
 }
@@ -261,11 +325,16 @@ impl Model for MimoSpecPlant {
                 "<p>{}&times;{} transfer-function matrix with a dead time per element (inputs {:?}, outputs {:?}). \
                  Exact integration for inputs held over each step; every dead time exact for any step size. \
                  Per element, <code>time_scale_*</code>, <code>gain_scale_*</code> and <code>delay_*</code> \
-                 perturb one element at a time.</p>",
+                 perturb one element at a time.{}</p>",
                 spec.outputs.len(),
                 spec.inputs.len(),
                 spec.inputs,
-                spec.outputs
+                spec.outputs,
+                if spec.structure == Structure::V {
+                    " V structure: y_i = g_ii (u_i + &Sigma; g_ij y_j), couplings held over internal substeps."
+                } else {
+                    ""
+                }
             ),
             default_experiment: (0.0, 1000.0, 0.1),
         }
@@ -290,7 +359,7 @@ impl Model for MimoSpecPlant {
             })
         })?;
         Ok(Self {
-            simulation: matrix.simulation().map_err(|e| e.to_string())?,
+            simulation: Simulation::new(spec, &matrix)?,
             inputs: spec.inputs.len(),
             outputs: spec.outputs.len(),
         })

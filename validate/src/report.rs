@@ -170,11 +170,16 @@ pub fn section(
         for c in claims {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} = {:.6} < {} = {:.6} | {} |",
+                "| {} | {} | {} = {:.6} < {}{} = {:.6} | {} |",
                 c.claim.text,
                 c.claim.metric,
                 c.claim.smaller,
                 c.values.0,
+                if c.claim.factor == 1.0 {
+                    String::new()
+                } else {
+                    format!("{} × ", c.claim.factor)
+                },
                 c.claim.larger,
                 c.values.1,
                 match (c.holds, c.claim.holds) {

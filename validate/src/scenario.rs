@@ -96,7 +96,8 @@ pub struct Case {
     pub thesis: BTreeMap<String, f64>,
 }
 
-/// A claim of the thesis checked on the results: metric(smaller) < metric(larger).
+/// A claim of the thesis checked on the results: metric(smaller) < factor·metric(larger)
+/// (factor 1 unless given; e.g. 1.1 for "the perturbed run is at most 10 % worse").
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Claim {
@@ -108,6 +109,9 @@ pub struct Claim {
     pub smaller: String,
     /// Case expected to have the larger value.
     pub larger: String,
+    /// Multiplies the larger case's value (default 1).
+    #[serde(default = "one")]
+    pub factor: f64,
     /// Whether the claim holds in Quell's numbers (default true). A thesis claim that
     /// Quell's numbers contradict stays in the scenario with `holds = false` and the reason in
     /// `note`, so the report shows it and the tests pin the finding.
@@ -120,6 +124,10 @@ pub struct Claim {
 
 fn yes() -> bool {
     true
+}
+
+fn one() -> f64 {
+    1.0
 }
 
 /// A scenario file.
@@ -363,6 +371,12 @@ impl Scenario {
                     claim.text
                 )));
             }
+            if !(claim.factor.is_finite() && claim.factor > 0.0) {
+                return Err(self.invalid(format!(
+                    "claim \"{}\": factor = {} must be a finite positive number",
+                    claim.text, claim.factor
+                )));
+            }
             for case in [&claim.smaller, &claim.larger] {
                 if !names.contains(case.as_str()) {
                     return Err(
@@ -558,7 +572,7 @@ impl Scenario {
                 Some(ClaimResult {
                     claim: claim.clone(),
                     values: (a, b),
-                    holds: a < b,
+                    holds: a < claim.factor * b,
                 })
             })
             .collect()

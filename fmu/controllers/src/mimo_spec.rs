@@ -4,7 +4,7 @@
 //! predecessor's printed controller).
 //!
 //! ```toml
-//! kind = "decoupling-direct"          # or "decoupling-inverted", "imc-matrix", "mimo-aadc"
+//! kind = "decoupling-direct"          # or "decoupling-inverted", "decoupling-v", "imc-matrix", "mimo-aadc"
 //! name = "FourTankDirect"
 //! inputs = ["u1", "u2"]               # plant inputs (the controller's outputs)
 //! outputs = ["y1", "y2"]              # plant outputs (the controller's measurements)
@@ -34,6 +34,7 @@ use quell_control::decoupling::{direct_2x2, inverted_2x2};
 use quell_control::mimo_imc::{MimoImc, Observer};
 use quell_control::tf::TransferFunction;
 use quell_control::tfm::{ElementSpec, TfMatrix};
+use quell_control::vstructure::v_design_2x2;
 use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
 use serde::{Deserialize, Serialize};
 
@@ -47,6 +48,9 @@ pub enum MimoKind {
     DecouplingInverted,
     /// A controller matrix given in the spec.
     ImcMatrix,
+    /// The V-structure decoupling IMC of §5.6 (2×2): the model elements are the g_ij of a
+    /// V canonical model, and the IMC's internal model runs in V form.
+    DecouplingV,
     /// The MIMO AADC of §6.2 (Fig. 6.2.2): the direct decoupling design with a MIMO DOB;
     /// `dob_lambda` is required.
     MimoAadc,
@@ -100,6 +104,10 @@ pub struct MimoControllerSpec {
     /// The observer structure (`full`, the default, or `improved`).
     #[serde(default)]
     pub dob_structure: DobStructure,
+    /// decoupling-v: the longest internal substep of the V-form model, in seconds (default
+    /// 0.1).
+    #[serde(default)]
+    pub max_substep: Option<f64>,
     /// Optional command modifier applied to every setpoint (§5.5.2 (B)): num and den,
     /// highest power first, no dead time.
     #[serde(default)]
@@ -155,6 +163,10 @@ impl MimoControllerSpec {
                 direct_2x2(&self.model_matrix()?, two()?).map_err(|e| e.to_string())?,
                 None,
             )),
+            MimoKind::DecouplingV => Ok((
+                v_design_2x2(&self.model_matrix()?, two()?).map_err(|e| e.to_string())?,
+                None,
+            )),
             MimoKind::DecouplingInverted => {
                 let d = inverted_2x2(&self.model_matrix()?, two()?).map_err(|e| e.to_string())?;
                 let (c, k) = d.matrices().map_err(|e| e.to_string())?;
@@ -190,6 +202,29 @@ impl MimoControllerSpec {
     }
 }
 
+impl MimoControllerSpec {
+    /// The running controller for designed matrices.
+    fn build(
+        &self,
+        c: &TfMatrix,
+        k: Option<&TfMatrix>,
+        observer: Option<&Observer>,
+        prefilter: Option<&TransferFunction>,
+    ) -> Result<MimoImc, String> {
+        let model = self.model_matrix()?;
+        match self.kind {
+            MimoKind::DecouplingV => {
+                MimoImc::v_structure(c, &model, self.max_substep.unwrap_or(DEFAULT_MAX_SUBSTEP))
+            }
+            _ => MimoImc::build_with_prefilter(c, k, &model, observer, prefilter),
+        }
+        .map_err(|e| e.to_string())
+    }
+}
+
+/// The default longest internal substep of a V-structure controller's model, in seconds.
+pub const DEFAULT_MAX_SUBSTEP: f64 = 0.1;
+
 impl SpecFile for MimoControllerSpec {
     fn check(&self) -> Result<(), String> {
         if self.name.trim().is_empty() {
@@ -202,6 +237,14 @@ impl SpecFile for MimoControllerSpec {
         }
         if self.kind == MimoKind::ImcMatrix && self.controller.is_empty() {
             return Err("imc-matrix needs [[controller]] elements".into());
+        }
+        if self.kind == MimoKind::DecouplingV
+            && (!self.dob_lambda.is_empty() || self.prefilter.is_some())
+        {
+            return Err("decoupling-v takes no dob_lambda or prefilter (the thesis defines neither for the V structure)".into());
+        }
+        if self.kind != MimoKind::DecouplingV && self.max_substep.is_some() {
+            return Err("max_substep applies to decoupling-v only".into());
         }
         if self.kind == MimoKind::MimoAadc && self.dob_lambda.is_empty() {
             return Err(
@@ -229,14 +272,7 @@ impl SpecFile for MimoControllerSpec {
             .as_ref()
             .map(Prefilter::transfer_function)
             .transpose()?;
-        MimoImc::build_with_prefilter(
-            &c,
-            k.as_ref(),
-            &self.model_matrix()?,
-            q.as_ref(),
-            p.as_ref(),
-        )
-        .map_err(|e| e.to_string())?;
+        self.build(&c, k.as_ref(), q.as_ref(), p.as_ref())?;
         Ok(())
     }
 }
@@ -407,14 +443,7 @@ impl Model for MimoSpecController {
             .as_ref()
             .map(Prefilter::transfer_function)
             .transpose()?;
-        let imc = MimoImc::build_with_prefilter(
-            &c,
-            k.as_ref(),
-            &spec.model_matrix()?,
-            q.as_ref(),
-            p.as_ref(),
-        )
-        .map_err(|e| e.to_string())?;
+        let imc = spec.build(&c, k.as_ref(), q.as_ref(), p.as_ref())?;
         Ok(Self {
             imc,
             n: spec.outputs.len(),
