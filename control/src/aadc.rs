@@ -107,6 +107,7 @@ impl FopdtMaadcDesign {
             q_tau: self.q_tau,
             q_order: self.q_order,
             feedback_from_model: self.feedback_from_model,
+            invert_origin_zeros: false,
         })
     }
 

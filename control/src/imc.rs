@@ -77,6 +77,20 @@ pub fn factor(
     model: &TransferFunction,
     element: &str,
 ) -> Result<(TransferFunction, TransferFunction), DesignError> {
+    factor_with(model, element, false)
+}
+
+/// As [`factor`]; with `invert_origin_zeros`, zeros at s = 0 go into the invertible part, so
+/// the inverse integrates. That is what the thesis's Hirschorn inverse does for the §3.4
+/// mass-spring (y = velocity, G = s/(s² + s + 1)): its zero dynamics have an eigenvalue at 0.
+/// The loop is then only marginally stable internally (the integrator is not stabilized by
+/// feedback: a constant measurement bias makes it ramp), which is acceptable on the finite
+/// horizons of that case study and has to be asked for.
+pub fn factor_with(
+    model: &TransferFunction,
+    element: &str,
+    invert_origin_zeros: bool,
+) -> Result<(TransferFunction, TransferFunction), DesignError> {
     for p in model.poles() {
         if p.re >= -on_axis_tolerance(p) {
             return Err(DesignError::UnstablePole {
@@ -91,14 +105,15 @@ pub fn factor(
     let mut mirror = vec![1.0];
     for f in crate::roots::factors(&model.zeros()) {
         let r = f.roots()[0];
-        if r.re.abs() <= on_axis_tolerance(r) {
+        let at_origin = r.norm() <= on_axis_tolerance(r) * 1e-3;
+        if r.re.abs() <= on_axis_tolerance(r) && !(invert_origin_zeros && at_origin) {
             return Err(DesignError::ImaginaryAxisZero {
                 element: element.into(),
                 zero: describe(r),
             });
         }
         let c = f.coefficients();
-        if r.re > 0.0 {
+        if r.re > 0.0 && !at_origin {
             rhp = poly_mul(&rhp, &c);
             // The factor of p(−s), made monic: s − r → −(s + r); s² + a1 s + a0 → s² − a1 s + a0.
             let flipped: Vec<f64> = match f.degree() {
@@ -129,8 +144,20 @@ pub fn design(
     lambda: f64,
     order: Option<u32>,
 ) -> Result<ImcDesign, DesignError> {
+    design_with(model, element, lambda, order, false)
+}
+
+/// As [`design`], with zeros at s = 0 inverted when `invert_origin_zeros` (see
+/// [`factor_with`]).
+pub fn design_with(
+    model: &TransferFunction,
+    element: &str,
+    lambda: f64,
+    order: Option<u32>,
+    invert_origin_zeros: bool,
+) -> Result<ImcDesign, DesignError> {
     check_positive("lambda", lambda)?;
-    let (invertible, non_invertible) = factor(model, element)?;
+    let (invertible, non_invertible) = factor_with(model, element, invert_origin_zeros)?;
     let needed = invertible.relative_degree() as u32;
     let n = order.unwrap_or(needed);
     if n < needed {

@@ -20,7 +20,7 @@
 use crate::error::DesignError;
 use crate::held::HeldSystem;
 use crate::history::HeldHistory;
-use crate::imc::{check_positive, design, ImcDesign};
+use crate::imc::{check_positive, design_with, ImcDesign};
 use crate::network::{Network, NetworkBuilder};
 use crate::tf::{cascade_from_roots, TransferFunction};
 use num_complex::Complex64;
@@ -43,12 +43,21 @@ pub struct SisoMaadcDesign {
     pub q_order: u32,
     /// With the DOB on: C's feedback is the nominal model's output (Fig. 4.2.3).
     pub feedback_from_model: bool,
+    /// Invert zeros at s = 0 (an integrating inverse, §3.4; see [`crate::imc::factor_with`]).
+    #[serde(default)]
+    pub invert_origin_zeros: bool,
 }
 
 impl SisoMaadcDesign {
     /// The IMC part of the design.
     pub fn imc(&self) -> Result<ImcDesign, DesignError> {
-        design(&self.model, "model", self.lambda, self.imc_order)
+        design_with(
+            &self.model,
+            "model",
+            self.lambda,
+            self.imc_order,
+            self.invert_origin_zeros,
+        )
     }
 
     /// The controller network: inputs [r, y, u_c(t−θ), u(t−θ)], outputs [u_c, D̂, u].

@@ -80,6 +80,10 @@ pub struct Tuning {
     /// DOB filter order (default 1 for aadc and imc, 6 for maadc).
     #[serde(default)]
     pub q_order: Option<u32>,
+    /// Invert zeros of the model at s = 0, giving an integrating inverse (the §3.4
+    /// mass-spring; only marginally stable internally, so it has to be asked for).
+    #[serde(default)]
+    pub invert_origin_zeros: bool,
 }
 
 fn default_q_tau() -> f64 {
@@ -170,6 +174,7 @@ impl ControllerSpec {
                 .q_order
                 .unwrap_or(if self.kind == Kind::Maadc { 6 } else { 1 }),
             feedback_from_model: self.kind == Kind::Maadc,
+            invert_origin_zeros: self.tuning.invert_origin_zeros,
         })
     }
 
