@@ -195,8 +195,34 @@ fn bad_mimo_controller_specs_are_refused() {
             "two lambda",
         ),
         (
-            good.replace("delay = 120.0", "delay = 30.0"),
-            "negative dead time",
+            good.replacen("den = [256.0, 1.0]", "den = [256.0, -1.0]", 1),
+            "unstable",
+        ),
+        (
+            good.replace("kind = \"decoupling-direct\"", "kind = \"mimo-aadc\""),
+            "needs dob_lambda",
+        ),
+        (
+            good.replace("kind = \"decoupling-direct\"", "kind = \"decoupling-v\"")
+                .replace(
+                    "lambda = [53.0, 39.0]",
+                    "lambda = [53.0, 39.0]\ndob_lambda = [1.0, 1.0]",
+                ),
+            "decoupling-v takes no dob_lambda",
+        ),
+        (
+            good.replace(
+                "lambda = [53.0, 39.0]",
+                "lambda = [53.0, 39.0]\nmax_substep = 0.1",
+            ),
+            "max_substep applies to decoupling-v only",
+        ),
+        (
+            good.replace(
+                "lambda = [53.0, 39.0]",
+                "lambda = [53.0, 39.0]\ndob_lambda = [1.0]",
+            ),
+            "dob_lambda has 1 values for 2 loops",
         ),
         (
             good.replace("kind = \"decoupling-direct\"", "kind = \"imc-matrix\""),
