@@ -153,6 +153,20 @@ fn every_thesis_claim_of_every_scenario_holds() {
             "{}: every claim has numbers",
             s.name
         );
+        for g in &s.gershgorin {
+            let r = quell_validate::gershgorin::analyse(g, &fmus[&g.controller]).unwrap();
+            println!("{}: {}: worst ratio {:e}", s.name, g.text, r.worst);
+            assert_eq!(
+                r.holds, g.holds,
+                "{}: {} (worst {:e})",
+                s.name, g.text, r.worst
+            );
+            assert!(
+                r.open_loop.iter().flatten().any(|x| *x > 0.1),
+                "{}: the open loop is coupled",
+                s.name
+            );
+        }
         for c in claims {
             println!("{}: {}: {:?}", s.name, c.claim.text, c.values);
             assert_eq!(

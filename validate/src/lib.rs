@@ -5,6 +5,7 @@
 #![warn(missing_docs)]
 
 pub mod csv;
+pub mod gershgorin;
 pub mod import;
 pub mod master;
 pub mod metrics;

@@ -250,3 +250,88 @@ pub fn sweep_table(result: &crate::scenario::SweepResult) -> String {
     s.push('\n');
     s
 }
+
+/// Draws a Gershgorin analysis: log10 of radius/|diagonal| per row over log10 ω, open loop
+/// and compensated (values below 1e-16 drawn at −16).
+pub fn plot_gershgorin(
+    path: &Path,
+    result: &crate::gershgorin::GershgorinResult,
+) -> Result<(), String> {
+    let mut cases = Vec::new();
+    for (what, bands) in [
+        ("open loop G", &result.open_loop),
+        ("compensated G·C", &result.compensated),
+    ] {
+        for (i, row) in bands.iter().enumerate() {
+            cases.push(CaseResult {
+                name: format!("{what} row {}", i + 1),
+                label: format!("row {}, {what}", i + 1),
+                trace: crate::master::Trace {
+                    columns: vec!["time".into(), "value".into()],
+                    rows: result
+                        .omegas
+                        .iter()
+                        .zip(row)
+                        .map(|(w, r)| vec![w.log10(), r.max(1e-16).log10()])
+                        .collect(),
+                },
+                metrics: Default::default(),
+                thesis: Default::default(),
+            });
+        }
+    }
+    plot_xy(
+        path,
+        &result.spec.title,
+        "log10 ω [rad/s]",
+        "log10 (radius / |diagonal|)",
+        &cases,
+    )
+}
+
+/// The Markdown summary of a Gershgorin analysis: the ratios at each decade and the verdict.
+pub fn gershgorin_table(result: &crate::gershgorin::GershgorinResult) -> String {
+    let rows = result.open_loop.len();
+    let mut s = format!(
+        "Gershgorin bands `{}` (row-wise radius / |diagonal|; below 1 is diagonal dominance).\n\n| ω [rad/s] |",
+        result.spec.name
+    );
+    for i in 1..=rows {
+        let _ = write!(s, " row {i} open loop | row {i} compensated |");
+    }
+    s.push_str("\n|---|");
+    for _ in 0..rows {
+        s.push_str("---|---|");
+    }
+    s.push('\n');
+    for (k, w) in result.omegas.iter().enumerate() {
+        let decade = w.log10();
+        if (decade - decade.round()).abs() > 1e-9 {
+            continue;
+        }
+        let _ = write!(s, "| {w:e} |");
+        for i in 0..rows {
+            let _ = write!(
+                s,
+                " {:.3e} | {:.3e} |",
+                result.open_loop[i][k], result.compensated[i][k]
+            );
+        }
+        s.push('\n');
+    }
+    let verdict = match (result.holds, result.spec.holds) {
+        (true, true) => "yes".to_string(),
+        (false, false) => format!(
+            "no, as documented: {}",
+            result.spec.note.clone().unwrap_or_default()
+        ),
+        (true, false) => "yes, but documented as not holding".to_string(),
+        (false, true) => "**no**".to_string(),
+    };
+    let _ = write!(
+        s,
+        "\n| thesis claim | check | value | holds |\n|---|---|---|---|\n| {} | compensated ratio < {} for ω ≤ {} rad/s | {:.3e} | {} |\n\n",
+        result.spec.text, result.spec.ratio, result.spec.up_to, result.worst, verdict
+    );
+    s
+}

@@ -96,6 +96,28 @@ pub fn run_all(scenario_dir: &Path, fmu_dir: &Path, out: &Path) -> Result<Summar
             text.push_str(&report::sweep_table(&result));
             text.push_str(&format!("![{}]({file})\n\n", sweep.title));
         }
+        for spec in &scenario.gershgorin {
+            let invalid = |e: String| ScenarioError::Invalid(scenario.name.clone(), e);
+            let fmu = fmus.get(&spec.controller).ok_or_else(|| {
+                invalid(format!(
+                    "gershgorin {}: no FMU \"{}\"",
+                    spec.name, spec.controller
+                ))
+            })?;
+            let result = crate::gershgorin::analyse(spec, fmu)
+                .map_err(|e| invalid(format!("gershgorin {}: {e}", spec.name)))?;
+            let file = format!("{}/{}.svg", scenario.name, spec.name);
+            report::plot_gershgorin(&out.join(&file), &result)
+                .map_err(|e| invalid(format!("plot: {e}")))?;
+            text.push_str(&report::gershgorin_table(&result));
+            text.push_str(&format!("![{}]({file})\n\n", spec.title));
+            let line = format!("{}: {}", scenario.name, spec.text);
+            match (result.holds, spec.holds) {
+                (true, true) => summary.claims_hold += 1,
+                (false, false) => summary.claims_not_reproduced.push(line),
+                _ => summary.claims_failed.push(line),
+            }
+        }
         summary.scenarios += 1;
         summary.cases += results.len();
     }

@@ -187,6 +187,9 @@ pub struct Scenario {
     /// Frequency sweeps.
     #[serde(default)]
     pub sweeps: Vec<Sweep>,
+    /// Gershgorin-band analyses of designed controllers.
+    #[serde(default)]
+    pub gershgorin: Vec<crate::gershgorin::GershgorinSpec>,
 }
 
 /// One case's sweep: (case name, label, (ω, metric value) pairs).
@@ -294,6 +297,20 @@ impl Scenario {
         .map_err(|e| self.invalid(e.to_string()))?;
         if self.cases.is_empty() {
             return Err(self.invalid("no [[cases]]".into()));
+        }
+        for g in &self.gershgorin {
+            if !self.fmus.contains_key(&g.controller) {
+                return Err(self.invalid(format!(
+                    "gershgorin {}: no FMU \"{}\"",
+                    g.name, g.controller
+                )));
+            }
+            if !g.holds && g.note.is_none() {
+                return Err(self.invalid(format!(
+                    "gershgorin {}: holds = false needs a note saying why",
+                    g.name
+                )));
+            }
         }
         let mut names = std::collections::BTreeSet::new();
         for c in &self.cases {
