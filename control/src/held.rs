@@ -45,6 +45,18 @@ impl HeldSystem {
         }
     }
 
+    /// As [`HeldSystem::retune`] with the matrices of `other`, which must also have the same
+    /// dead times; returns false, changing nothing, otherwise.
+    pub fn retune_like(&mut self, other: &HeldSystem) -> bool {
+        let delays = |h: &HeldSystem| h.histories.iter().map(HeldHistory::delay).collect::<Vec<_>>();
+        if other.external != self.external || delays(other) != delays(self) {
+            return false;
+        }
+        self.retune(Network {
+            system: other.system.clone(),
+        })
+    }
+
     /// Replaces the matrices (a retuned design with the same structure), keeping the state
     /// and the histories. Returns false, changing nothing, if the dimensions differ.
     pub fn retune(&mut self, network: Network) -> bool {

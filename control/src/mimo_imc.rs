@@ -389,6 +389,23 @@ impl MimoImc {
         z[k * n..(k + 1) * n].to_vec()
     }
 
+    /// Takes over the matrices of `tuned`, a controller built the same way with other filter
+    /// time constants, keeping the state and the dead-time histories (tunable λ while
+    /// running). Refused, changing nothing, if the structure differs.
+    pub fn retune(&mut self, tuned: &MimoImc) -> Result<(), DesignError> {
+        let same = tuned.n == self.n
+            && tuned.groups == self.groups
+            && tuned.dob == self.dob
+            && tuned.max_substep == self.max_substep;
+        if !same || !self.system.retune_like(&tuned.system) {
+            return Err(DesignError::Degenerate {
+                element: "MIMO IMC".into(),
+                why: "the retuned controller has another structure; only filter time constants can change while running",
+            });
+        }
+        Ok(())
+    }
+
     /// Outputs at `t` for setpoints `r` and measurements `y`.
     pub fn outputs(&self, t: f64, r: &[f64], y: &[f64]) -> MimoOutputs {
         let w: Vec<f64> = r.iter().chain(y).copied().collect();

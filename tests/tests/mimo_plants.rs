@@ -259,3 +259,57 @@ fn four_tank_rmse_is_smaller_for_the_direct_method_at_every_frequency() {
         }
     }
 }
+
+#[test]
+fn mimo_filter_time_constants_are_tunable_while_stepping() {
+    // GrindingCircuitMaadc: λ and the DOB filters are tunable. Retuned at t = 0 in step mode,
+    // the run equals one with the values set before initialization (the state is at rest);
+    // retuned mid-run, the instance goes on from its state with the new matrices.
+    let fmu = open("GrindingCircuitMaadc.fmu");
+    let names = ["r_y1", "r_y2", "y1", "y2", "u1", "u2", "lambda_y1", "dob_lambda_y2"];
+    let v: Vec<u32> = names.iter().map(|n| quell_tests::vr(&fmu, n)).collect();
+    assert!(fmu
+        .description
+        .model_variables
+        .variables
+        .iter()
+        .filter(|s| s.name.contains("lambda_"))
+        .all(|s| s.variability == Some(quell_modeldescription::Variability::Tunable)));
+    let run = |inst: &quell_validate::import::Instance, retune_at: Option<usize>| {
+        let mut trace = Vec::new();
+        for k in 0..400 {
+            let t = k as f64 * 0.05;
+            if retune_at == Some(k) {
+                inst.set_real(&[v[6], v[7]], &[20.0, 40.0]).unwrap();
+            }
+            inst.set_real(&v[0..4], &[1.0, 0.0, 0.1 * t.sin(), 0.02 * t])
+                .unwrap();
+            trace.push(inst.get_real(&v[4..6]).unwrap());
+            inst.do_step(t, 0.05).unwrap();
+        }
+        trace
+    };
+    let before = {
+        let inst = fmu.instantiate("before").unwrap();
+        inst.setup_experiment(None, 0.0, Some(1000.0)).unwrap();
+        inst.set_real(&[v[6], v[7]], &[20.0, 40.0]).unwrap();
+        inst.enter_initialization_mode().unwrap();
+        inst.exit_initialization_mode().unwrap();
+        run(&inst, None)
+    };
+    let at_start = run(&quell_tests::stepping(&fmu, "at_start"), Some(0));
+    let nominal = run(&quell_tests::stepping(&fmu, "nominal"), None);
+    let mid = run(&quell_tests::stepping(&fmu, "mid"), Some(200));
+    for (a, b) in before.iter().zip(&at_start) {
+        for (x, y) in a.iter().zip(b) {
+            assert!((x - y).abs() <= 1e-12 * x.abs().max(1.0), "{a:?} vs {b:?}");
+        }
+    }
+    assert_eq!(mid[..200], nominal[..200]);
+    let moved = mid[200..]
+        .iter()
+        .zip(&nominal[200..])
+        .any(|(a, b)| (a[0] - b[0]).abs() > 1e-6);
+    assert!(moved, "retuning must change the controller");
+    assert!(mid.iter().flatten().all(|x| x.is_finite()));
+}

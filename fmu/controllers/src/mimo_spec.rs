@@ -346,7 +346,8 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
                     format!("DOB filter time constant of loop {y}"),
                 )
                 .unit("s")
-                .min(1e-9),
+                .min(1e-9)
+                .tunable(),
             );
         }
         v.push(Variable::boolean_parameter(
@@ -366,7 +367,8 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
                     format!("Filter time constant of loop {y}"),
                 )
                 .unit("s")
-                .min(1e-9),
+                .min(1e-9)
+                .tunable(),
             );
         }
     }
@@ -380,6 +382,8 @@ pub struct MimoSpecController {
     n: usize,
     /// Whether the FMU declares the estimate outputs.
     dob: bool,
+    /// The spec, for retuning.
+    spec: MimoControllerSpec,
 }
 
 impl MimoSpecController {
@@ -422,6 +426,11 @@ impl Model for MimoSpecController {
         variables(spec)
     }
 
+    fn tune(&mut self, values: &Values) -> Result<(), String> {
+        let tuned = Self::new(&self.spec, values)?;
+        self.imc.retune(&tuned.imc).map_err(|e| e.to_string())
+    }
+
     fn new(spec: &MimoControllerSpec, values: &Values) -> Result<Self, String> {
         let lambda: Vec<f64> = match spec.kind {
             MimoKind::ImcMatrix => Vec::new(),
@@ -448,6 +457,7 @@ impl Model for MimoSpecController {
             imc,
             n: spec.outputs.len(),
             dob: !spec.dob_lambda.is_empty(),
+            spec: spec.clone(),
         })
     }
 
