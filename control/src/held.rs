@@ -48,7 +48,12 @@ impl HeldSystem {
     /// As [`HeldSystem::retune`] with the matrices of `other`, which must also have the same
     /// dead times; returns false, changing nothing, otherwise.
     pub fn retune_like(&mut self, other: &HeldSystem) -> bool {
-        let delays = |h: &HeldSystem| h.histories.iter().map(HeldHistory::delay).collect::<Vec<_>>();
+        let delays = |h: &HeldSystem| {
+            h.histories
+                .iter()
+                .map(HeldHistory::delay)
+                .collect::<Vec<_>>()
+        };
         if other.external != self.external || delays(other) != delays(self) {
             return false;
         }

@@ -21,6 +21,7 @@ pub mod mimo_imc;
 pub mod network;
 pub mod propagate;
 pub mod roots;
+pub mod sensitivity;
 pub mod siso;
 pub mod statespace;
 pub mod tf;

@@ -266,7 +266,16 @@ fn mimo_filter_time_constants_are_tunable_while_stepping() {
     // the run equals one with the values set before initialization (the state is at rest);
     // retuned mid-run, the instance goes on from its state with the new matrices.
     let fmu = open("GrindingCircuitMaadc.fmu");
-    let names = ["r_y1", "r_y2", "y1", "y2", "u1", "u2", "lambda_y1", "dob_lambda_y2"];
+    let names = [
+        "r_y1",
+        "r_y2",
+        "y1",
+        "y2",
+        "u1",
+        "u2",
+        "lambda_y1",
+        "dob_lambda_y2",
+    ];
     let v: Vec<u32> = names.iter().map(|n| quell_tests::vr(&fmu, n)).collect();
     assert!(fmu
         .description
