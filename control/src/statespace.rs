@@ -18,6 +18,33 @@ pub struct StateSpace {
 }
 
 impl StateSpace {
+    /// The transfer function C (sI − A)⁻¹ B + D of a single-input single-output system, as
+    /// (numerator, denominator) highest power first, by the Faddeev-LeVerrier recursion:
+    /// det(sI − A) = Σ c_k s^k and adj(sI − A) = Σ M_k s^{n−k}, so the numerator is
+    /// Σ (C M_k B) s^{n−k} + D·det(sI − A). Exact in exact arithmetic and well behaved for
+    /// the small state dimensions of plant models; no cancellation of common factors.
+    pub fn siso_polynomials(&self) -> Result<(Vec<f64>, Vec<f64>), DesignError> {
+        if self.b.ncols() != 1 || self.c.nrows() != 1 {
+            return Err(DesignError::Degenerate {
+                element: "state space".into(),
+                why: "a transfer function of one input and one output needs B with one column and C with one row",
+            });
+        }
+        let n = self.a.nrows();
+        let mut den = vec![0.0; n + 1];
+        den[0] = 1.0;
+        let mut num = vec![0.0; n + 1];
+        let mut m = DMatrix::<f64>::zeros(n, n);
+        for k in 1..=n {
+            m = &self.a * &m + DMatrix::identity(n, n) * den[k - 1];
+            num[k] = (&self.c * &m * &self.b)[(0, 0)];
+            den[k] = -(&self.a * &m).trace() / k as f64;
+        }
+        let d = self.d[(0, 0)];
+        let num: Vec<f64> = num.iter().zip(&den).map(|(x, c)| x + d * c).collect();
+        Ok((num, den))
+    }
+
     /// Builds a system after checking that the dimensions agree.
     pub fn new(
         a: DMatrix<f64>,

@@ -5,6 +5,7 @@ use crate::error::DesignError;
 use crate::held::HeldSystem;
 use crate::history::HeldHistory;
 use crate::network::{NetworkBuilder, Signal};
+use crate::statespace::StateSpace;
 use crate::tf::{poly_mul, TransferFunction};
 use nalgebra::DMatrix;
 use num_complex::Complex64;
@@ -118,6 +119,68 @@ impl MimoSimulation {
     pub fn step(&mut self, t: f64, h: f64, u: &[f64]) {
         let entering: Vec<&[f64]> = (0..self.groups).map(|_| u).collect();
         self.system.step_groups(t, h, u, &entering);
+    }
+}
+
+/// A SISO model in a spec: a transfer function (`num`, `den`) or a state-space model (`a`,
+/// `b`, `c`, optional `d`), each with an optional dead time. Exactly one form must be given.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SisoModelSpec {
+    /// Numerator, highest power first.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub num: Option<Vec<f64>>,
+    /// Denominator, highest power first.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub den: Option<Vec<f64>>,
+    /// State matrix A, row by row.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub a: Option<Vec<Vec<f64>>>,
+    /// Input vector b.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub b: Option<Vec<f64>>,
+    /// Output vector c.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub c: Option<Vec<f64>>,
+    /// Feedthrough d (default 0).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub d: Option<f64>,
+    /// Dead time in s.
+    #[serde(default)]
+    pub delay: f64,
+}
+
+impl SisoModelSpec {
+    /// The model's transfer function, named `element` in errors.
+    pub fn transfer_function(&self, element: &str) -> Result<TransferFunction, String> {
+        let err = |e: DesignError| format!("{element}: {e}");
+        match (&self.num, &self.den, &self.a, &self.b, &self.c) {
+            (Some(num), Some(den), None, None, None) if self.d.is_none() => {
+                TransferFunction::new(element, num, den, self.delay).map_err(|e| e.to_string())
+            }
+            (None, None, Some(a), Some(b), Some(c)) => {
+                let n = a.len();
+                if n == 0 || a.iter().any(|r| r.len() != n) || b.len() != n || c.len() != n {
+                    return Err(format!(
+                        "{element}: a must be n×n and b, c of length n (got a with {n} rows, b of {}, c of {})",
+                        b.len(),
+                        c.len()
+                    ));
+                }
+                let ss = StateSpace::new(
+                    DMatrix::from_fn(n, n, |i, j| a[i][j]),
+                    DMatrix::from_column_slice(n, 1, b),
+                    DMatrix::from_row_slice(1, n, c),
+                    DMatrix::from_element(1, 1, self.d.unwrap_or(0.0)),
+                )
+                .map_err(err)?;
+                let (num, den) = ss.siso_polynomials().map_err(err)?;
+                TransferFunction::new(element, &num, &den, self.delay).map_err(|e| e.to_string())
+            }
+            _ => Err(format!(
+                "{element}: give either num and den, or a, b, c (and optionally d)"
+            )),
+        }
     }
 }
 

@@ -7,7 +7,7 @@
 //! thesis = "§4.4"
 //! [model]
 //! num = [2.0, 1.0]
-//! den = [1.0, 2.0, 1.0]
+//! den = [1.0, 2.0, 1.0]              # or a state-space model: a = [[…], …], b, c, d
 //! delay = 1.0
 //! ```
 //!
@@ -24,18 +24,8 @@ use quell_control::tf::TransferFunction;
 use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
 use serde::{Deserialize, Serialize};
 
-/// The transfer function of a plant spec.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ModelSpec {
-    /// Numerator, highest power first.
-    pub num: Vec<f64>,
-    /// Denominator, highest power first.
-    pub den: Vec<f64>,
-    /// Dead time in s.
-    #[serde(default)]
-    pub delay: f64,
-}
+/// The model of a plant spec: `num`/`den` or `a`/`b`/`c`/`d`, with `delay`.
+pub use quell_control::tfm::SisoModelSpec as ModelSpec;
 
 /// A plant spec.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -64,10 +54,7 @@ impl PlantSpec {
     pub fn disturbance_filter(&self) -> Result<Option<TransferFunction>, String> {
         self.output_disturbance
             .as_ref()
-            .map(|f| {
-                TransferFunction::new("output_disturbance", &f.num, &f.den, f.delay)
-                    .map_err(|e| e.to_string())
-            })
+            .map(|f| f.transfer_function("output_disturbance"))
             .transpose()
     }
 
@@ -91,12 +78,9 @@ impl PlantSpec {
                 .map(|(i, c)| c * time_scale.powi((n - 1 - i) as i32))
                 .collect()
         };
-        let num: Vec<f64> = scale(&self.model.num)
-            .iter()
-            .map(|c| c * gain_scale)
-            .collect();
-        TransferFunction::new("model", &num, &scale(&self.model.den), self.model.delay)
-            .map_err(|e| e.to_string())
+        let g = self.model.transfer_function("model")?;
+        let num: Vec<f64> = scale(&g.num).iter().map(|c| c * gain_scale).collect();
+        TransferFunction::new("model", &num, &scale(&g.den), g.delay).map_err(|e| e.to_string())
     }
 
     /// Whether u reaches y without delay or lag (biproper and no dead time).
@@ -155,11 +139,13 @@ impl Model for SisoSpecPlant {
     type Config = PlantSpec;
 
     fn info(spec: &PlantSpec) -> ModelInfo {
+        let g = spec.model.transfer_function("model").ok();
+        let (num, den) = g.map(|g| (g.num, g.den)).unwrap_or_default();
         ModelInfo {
             name: spec.name.clone(),
             identifier: spec.identifier(),
             description: if spec.description.is_empty() {
-                format!("Plant {:?}/{:?} e^(-{} s)", spec.model.num, spec.model.den, spec.model.delay)
+                format!("Plant {num:?}/{den:?} e^(-{} s)", spec.model.delay)
             } else {
                 spec.description.clone()
             },
@@ -169,7 +155,7 @@ impl Model for SisoSpecPlant {
                  y_process = G(u + d1), y = y_process + F d2 (F = 1 unless given), y_measured = y + n. Exact integration for \
                  inputs held over each step; <code>time_scale</code> k gives G(k s), \
                  <code>gain_scale</code> scales the gain.</p>",
-                spec.model.delay, spec.model.num, spec.model.den
+                spec.model.delay, num, den
             ),
             default_experiment: (0.0, 100.0, 0.001),
         }

@@ -9,7 +9,7 @@
 //! thesis = "§4.4"
 //! [model]                          # plant model K·num(s)/den(s)·e^{-delay·s}
 //! num = [2.0, 1.0]
-//! den = [1.0, 2.0, 1.0]
+//! den = [1.0, 2.0, 1.0]              # or a state-space model: a = [[…], …], b, c, d
 //! delay = 1.0
 //! [tuning]
 //! lambda = 0.025                   # IMC filter time constant
@@ -29,7 +29,6 @@
 //! tunable while running.
 
 use quell_control::siso::{SisoMaadc, SisoMaadcDesign};
-use quell_control::tf::TransferFunction;
 use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
 use serde::{Deserialize, Serialize};
 
@@ -45,25 +44,8 @@ pub enum Kind {
     Maadc,
 }
 
-/// The plant model of a spec.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ModelSpec {
-    /// Numerator, highest power first.
-    pub num: Vec<f64>,
-    /// Denominator, highest power first.
-    pub den: Vec<f64>,
-    /// Dead time in s.
-    #[serde(default)]
-    pub delay: f64,
-}
-
-impl ModelSpec {
-    /// The transfer function, checked.
-    pub fn transfer_function(&self) -> Result<TransferFunction, String> {
-        TransferFunction::new("model", &self.num, &self.den, self.delay).map_err(|e| e.to_string())
-    }
-}
+/// The plant model of a spec: `num`/`den` or `a`/`b`/`c`/`d`, with `delay`.
+pub use quell_control::tfm::SisoModelSpec as ModelSpec;
 
 /// Tuning values (they become FMU parameters).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -164,7 +146,7 @@ impl ControllerSpec {
     /// The design the spec asks for, with the defaults of its kind.
     pub fn design(&self) -> Result<SisoMaadcDesign, String> {
         Ok(SisoMaadcDesign {
-            model: self.model.transfer_function()?,
+            model: self.model.transfer_function("model")?,
             lambda: self.tuning.lambda,
             imc_order: self.tuning.imc_order,
             dob: self.kind != Kind::Imc,
@@ -267,11 +249,13 @@ impl Model for SisoSpecController {
     type Config = ControllerSpec;
 
     fn info(spec: &ControllerSpec) -> ModelInfo {
+        let g = spec.model.transfer_function("model").ok();
+        let (num, den) = g.map(|g| (g.num, g.den)).unwrap_or_default();
         ModelInfo {
             name: spec.name.clone(),
             identifier: spec.identifier(),
             description: if spec.description.is_empty() {
-                format!("{:?} controller for {:?}/{:?} e^(-{} s)", spec.kind, spec.model.num, spec.model.den, spec.model.delay)
+                format!("{:?} controller for {num:?}/{den:?} e^(-{} s)", spec.kind, spec.model.delay)
             } else {
                 spec.description.clone()
             },
@@ -281,7 +265,7 @@ impl Model for SisoSpecController {
                  filter orders from the model). Model num = {:?}, den = {:?}, dead time {} s. IMC on the \
                  invertible part with 1/(&lambda; s + 1)<sup>n</sup>; disturbance observer \
                  D&#770; = Q (G<sup>-</sup>)<sup>-1</sup> y &minus; Q G<sup>+</sup> u, Q = 1/(&tau; s + 1)<sup>n</sup>.</p>",
-                spec.kind, spec.model.num, spec.model.den, spec.model.delay
+                spec.kind, num, den, spec.model.delay
             ),
             default_experiment: (0.0, 100.0, 0.001),
         }
