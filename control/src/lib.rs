@@ -13,6 +13,7 @@
 pub mod aadc;
 pub mod analysis;
 pub mod decoupling;
+pub mod direct_nxn;
 pub mod error;
 pub mod held;
 pub mod history;

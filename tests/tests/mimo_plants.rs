@@ -322,3 +322,92 @@ fn mimo_filter_time_constants_are_tunable_while_stepping() {
     assert!(moved, "retuning must change the controller");
     assert!(mid.iter().flatten().all(|x| x.is_finite()));
 }
+
+/// A 3×3 model with row and column dead times, as spec elements.
+fn three_by_three(key: &str) -> String {
+    let k = [[1.0, 0.3, 0.1], [0.2, 1.2, 0.25], [0.1, 0.2, 0.9]];
+    let t = [[10.0, 12.0, 8.0], [9.0, 11.0, 7.0], [13.0, 10.0, 12.0]];
+    let (theta, tau) = ([1.0, 2.0, 0.5], [0.0, 1.0, 3.0]);
+    let mut s = String::new();
+    for i in 0..3 {
+        for j in 0..3 {
+            s += &format!(
+                "\n[[{key}]]\noutput = \"y{}\"\ninput = \"u{}\"\ngain = {}\nnum = [1.0]\nden = [{}, 1.0]\ndelay = {}\n",
+                i + 1,
+                j + 1,
+                k[i][j],
+                t[i][j],
+                theta[i] + tau[j]
+            );
+        }
+    }
+    s
+}
+
+#[test]
+fn a_three_by_three_spec_gives_a_decoupling_controller_fmu() {
+    // The n×n direct design (control/src/direct_nxn.rs) through the spec path: controller and
+    // plant exported from specs, co-simulated; a step on r2 moves y2 only.
+    let dir = tempfile::tempdir().unwrap();
+    let io = "inputs = [\"u1\", \"u2\", \"u3\"]\noutputs = [\"y1\", \"y2\", \"y3\"]\n";
+    let controller = format!(
+        "kind = \"decoupling-direct\"\nname = \"ThreeByThree\"\n{io}lambda = [3.0, 4.0, 5.0]\n{}",
+        three_by_three("model")
+    );
+    let plant = format!(
+        "name = \"ThreeByThreePlant\"\n{io}{}",
+        three_by_three("elements")
+    );
+    let bin = root().join("target/release");
+    let mut paths = Vec::new();
+    for (kind, text, file) in [
+        (SpecKind::Controller, &controller, "c.toml"),
+        (SpecKind::Plant, &plant, "p.toml"),
+    ] {
+        let path = dir.path().join(file);
+        std::fs::write(&path, text).unwrap();
+        paths.push(quell_package::package_from_spec(kind, &path, &bin, dir.path(), None).unwrap());
+    }
+    let (c, p) = (
+        quell_validate::import::Fmu::open(&paths[0]).unwrap(),
+        quell_validate::import::Fmu::open(&paths[1]).unwrap(),
+    );
+    let mut m = Master::new(vec![("c".into(), &c), ("p".into(), &p)]);
+    for i in 1..=3 {
+        m.connect(&format!("c.u{i}"), &format!("p.u{i}")).unwrap();
+        m.connect(&format!("p.y{i}_measured"), &format!("c.y{i}"))
+            .unwrap();
+        m.record(&format!("p.y{i}")).unwrap();
+    }
+    m.drive("c.r_y2", Signal::Constant { value: 1.0 }).unwrap();
+    let e = Experiment {
+        start: 0.0,
+        stop: 150.0,
+        step: 0.01,
+        order: Order::GaussSeidel,
+        recording: Recording::AfterExchange,
+    };
+    let trace = m.run(&e).unwrap();
+    let last = |name: &str| *trace.column(name).unwrap().last().unwrap();
+    let peak = |name: &str| {
+        trace
+            .column(name)
+            .unwrap()
+            .iter()
+            .fold(0.0f64, |a, v| a.max(v.abs()))
+    };
+    assert!((last("p.y2") - 1.0).abs() < 1e-5, "y2 = {}", last("p.y2"));
+    assert!(
+        peak("p.y1") < 5e-3 && peak("p.y3") < 5e-3,
+        "coupling {} {}",
+        peak("p.y1"),
+        peak("p.y3")
+    );
+    // Without a realizable inverse (the four-tank's dead times) a 3×3-style design is refused.
+    let bad = controller.replace("delay = 1\n", "delay = 1.5\n");
+    assert!(
+        try_spec(SpecKind::Controller, &bad).contains("do not factor"),
+        "{}",
+        try_spec(SpecKind::Controller, &bad)
+    );
+}

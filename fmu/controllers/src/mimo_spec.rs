@@ -1,7 +1,8 @@
-//! MIMO IMC controller FMUs from a declarative spec (thesis chapter 5): the model matrix G_m
-//! and either a decoupling design Quell computes (`decoupling-direct`, §5.5.1;
-//! `decoupling-inverted`, §5.5.2) or a given controller matrix (`imc-matrix`, e.g. a
-//! predecessor's printed controller).
+//! MIMO IMC controller FMUs from a declarative spec (thesis chapters 5-6): the model matrix
+//! G_m and either a decoupling design Quell computes (`decoupling-direct`, §5.5.1, 2×2 as the
+//! thesis designs it and n×n where the inverse is realizable; `decoupling-inverted`, §5.5.2;
+//! `decoupling-v`, §5.6; `mimo-aadc`, §6.2-6.4: the direct design with a MIMO DOB) or a given
+//! controller matrix (`imc-matrix`, e.g. a predecessor's printed controller).
 //!
 //! ```toml
 //! kind = "decoupling-direct"          # or "decoupling-inverted", "decoupling-v", "imc-matrix", "mimo-aadc"
@@ -31,6 +32,7 @@
 //! estimates are outputs `d_hat_<input>`.
 
 use quell_control::decoupling::{direct_2x2, inverted_2x2};
+use quell_control::direct_nxn::direct_nxn;
 use quell_control::mimo_imc::{MimoImc, Observer};
 use quell_control::tf::TransferFunction;
 use quell_control::tfm::{ElementSpec, TfMatrix};
@@ -42,7 +44,9 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum MimoKind {
-    /// The direct decoupling design of §5.5.1 (2×2 FOPDT models).
+    /// The direct decoupling design of §5.5.1: for 2×2 models the thesis's design with Δ at
+    /// s = 0 ([`direct_2x2`]); for larger models the exact inverse where it is realizable
+    /// ([`direct_nxn`]).
     DecouplingDirect,
     /// The inverted decoupling of §5.5.2 (2×2 FOPDT models).
     DecouplingInverted,
@@ -159,6 +163,20 @@ impl MimoControllerSpec {
             })
         };
         match self.kind {
+            MimoKind::DecouplingDirect | MimoKind::MimoAadc if self.outputs.len() > 2 => {
+                if lambda.len() != self.outputs.len() {
+                    return Err(format!(
+                        "{:?} needs {} lambda values, got {}",
+                        self.kind,
+                        self.outputs.len(),
+                        lambda.len()
+                    ));
+                }
+                Ok((
+                    direct_nxn(&self.model_matrix()?, lambda).map_err(|e| e.to_string())?,
+                    None,
+                ))
+            }
             MimoKind::DecouplingDirect | MimoKind::MimoAadc => Ok((
                 direct_2x2(&self.model_matrix()?, two()?).map_err(|e| e.to_string())?,
                 None,
@@ -188,6 +206,10 @@ impl MimoControllerSpec {
         }
         let model = self.model_matrix()?;
         match self.dob_structure {
+            DobStructure::Full if self.outputs.len() > 2 => {
+                let inverse = direct_nxn(&model, lambda).map_err(|e| format!("DOB: {e}"))?;
+                Ok(Some(Observer::full(&inverse, &model)))
+            }
             DobStructure::Full => {
                 let l: [f64; 2] = lambda
                     .try_into()
