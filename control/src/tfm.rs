@@ -184,6 +184,85 @@ impl SisoModelSpec {
     }
 }
 
+/// A MIMO model in a spec as a state-space system ẋ = A x + B u, y = C x + D u, with an
+/// optional dead time per element (outputs × inputs). It is turned into the transfer-function
+/// elements of [`ElementSpec`] (zero elements dropped), so everything downstream (designs,
+/// perturbation parameters, exact held simulation) is the same as for a matrix of elements.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StateSpaceSpec {
+    /// A, n × n, row by row.
+    pub a: Vec<Vec<f64>>,
+    /// B, n × inputs.
+    pub b: Vec<Vec<f64>>,
+    /// C, outputs × n.
+    pub c: Vec<Vec<f64>>,
+    /// D, outputs × inputs (default zero).
+    #[serde(default)]
+    pub d: Option<Vec<Vec<f64>>>,
+    /// Dead times, outputs × inputs (default zero).
+    #[serde(default)]
+    pub delay: Option<Vec<Vec<f64>>>,
+}
+
+impl StateSpaceSpec {
+    /// The non-zero elements G_ij = C_i (sI − A)⁻¹ B_j + D_ij with their dead times.
+    pub fn elements(
+        &self,
+        outputs: &[String],
+        inputs: &[String],
+    ) -> Result<Vec<ElementSpec>, String> {
+        let n = self.a.len();
+        let (p, m) = (outputs.len(), inputs.len());
+        let shape = |name: &str, rows: &[Vec<f64>], r: usize, c: usize| {
+            if rows.len() != r || rows.iter().any(|row| row.len() != c) {
+                Err(format!("state_space.{name} must be {r} × {c}"))
+            } else {
+                Ok(())
+            }
+        };
+        shape("a", &self.a, n, n)?;
+        shape("b", &self.b, n, m)?;
+        shape("c", &self.c, p, n)?;
+        let zeros = vec![vec![0.0; m]; p];
+        let d = self.d.as_ref().unwrap_or(&zeros);
+        shape("d", d, p, m)?;
+        let delay = self.delay.as_ref().unwrap_or(&zeros);
+        shape("delay", delay, p, m)?;
+        let a = DMatrix::from_fn(n, n, |i, j| self.a[i][j]);
+        let mut out = Vec::new();
+        for i in 0..p {
+            for j in 0..m {
+                let ss = StateSpace::new(
+                    a.clone(),
+                    DMatrix::from_fn(n, 1, |r, _| self.b[r][j]),
+                    DMatrix::from_fn(1, n, |_, c| self.c[i][c]),
+                    DMatrix::from_element(1, 1, d[i][j]),
+                )
+                .map_err(|e| e.to_string())?;
+                let (num, den) = ss.siso_polynomials().map_err(|e| e.to_string())?;
+                let scale = num.iter().chain(&den).fold(0.0f64, |s, c| s.max(c.abs()));
+                if num.iter().all(|c| c.abs() <= 1e-14 * scale) {
+                    continue;
+                }
+                let first = num
+                    .iter()
+                    .position(|c| c.abs() > 1e-14 * scale)
+                    .unwrap_or(0);
+                out.push(ElementSpec {
+                    output: outputs[i].clone(),
+                    input: inputs[j].clone(),
+                    gain: 1.0,
+                    num: Polynomial::Coefficients(num[first..].to_vec()),
+                    den: Polynomial::Coefficients(den),
+                    delay: delay[i][j],
+                });
+            }
+        }
+        Ok(out)
+    }
+}
+
 /// A polynomial, written out or as a product of factors.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(untagged)]

@@ -22,11 +22,14 @@
 //! `gain_scale_<output>_<input>` and `delay_<output>_<input>` give the one-at-a-time
 //! robustness runs of the thesis.
 //!
+//! Instead of `[[elements]]`, `[state_space]` gives `a`, `b`, `c` (and optionally `d` and a
+//! `delay` matrix, outputs × inputs); its transfer-function elements are derived from it.
+//!
 //! `structure = "v"` reads the elements as the g_ij of a V-structure (V canonical) plant,
 //! y_i = g_ii·(u_i + Σ_{j≠i} g_ij·y_j) (§5.6; [`quell_control::vstructure`]); its couplings are
 //! held over internal substeps of at most `max_substep` seconds (default 0.1).
 
-use quell_control::tfm::{ElementSpec, MimoSimulation, Perturbation, TfMatrix};
+use quell_control::tfm::{ElementSpec, MimoSimulation, Perturbation, StateSpaceSpec, TfMatrix};
 use quell_control::vstructure::VSimulation;
 use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
 use serde::{Deserialize, Serialize};
@@ -50,8 +53,12 @@ pub struct MimoPlantSpec {
     pub inputs: Vec<String>,
     /// Output names.
     pub outputs: Vec<String>,
-    /// The non-zero elements.
+    /// The non-zero elements (or give `state_space`).
+    #[serde(default)]
     pub elements: Vec<ElementSpec>,
+    /// The model as A, B, C, D (and dead times), instead of `elements`.
+    #[serde(default)]
+    pub state_space: Option<StateSpaceSpec>,
     /// How the elements couple: `p` (y = G u, the default) or `v` (V canonical form).
     #[serde(default)]
     pub structure: Structure,
@@ -116,6 +123,16 @@ impl MimoPlantSpec {
             .unwrap_or_else(|| quell_fmu::describe::identifier_for(&self.name))
     }
 
+    /// The elements, from `elements` or from `state_space` (exactly one must be given).
+    pub fn resolved(&self) -> Result<Vec<ElementSpec>, String> {
+        match (&self.state_space, self.elements.is_empty()) {
+            (Some(ss), true) => ss.elements(&self.outputs, &self.inputs),
+            (None, false) => Ok(self.elements.clone()),
+            (Some(_), false) => Err("give either [[elements]] or [state_space], not both".into()),
+            (None, true) => Err("the plant needs [[elements]] or a [state_space]".into()),
+        }
+    }
+
     fn position(&self, e: &ElementSpec) -> Result<(usize, usize), String> {
         e.position(&self.outputs, &self.inputs)
     }
@@ -125,7 +142,7 @@ impl MimoPlantSpec {
         &self,
         perturb: impl Fn(usize, usize) -> Option<Perturbation>,
     ) -> Result<TfMatrix, String> {
-        TfMatrix::from_elements(&self.outputs, &self.inputs, &self.elements, perturb)
+        TfMatrix::from_elements(&self.outputs, &self.inputs, &self.resolved()?, perturb)
     }
 }
 
@@ -258,7 +275,7 @@ fn variables(spec: &MimoPlantSpec) -> Vec<Variable> {
             .depends_on(&refs(&direct)),
         );
     }
-    for e in &spec.elements {
+    for e in &spec.resolved().unwrap_or_default() {
         let Ok((i, j)) = spec.position(e) else {
             continue;
         };
@@ -345,9 +362,9 @@ impl Model for MimoSpecPlant {
     }
 
     fn new(spec: &MimoPlantSpec, values: &Values) -> Result<Self, String> {
+        let elements = spec.resolved()?;
         let matrix = spec.matrix(|i, j| {
-            let has = spec
-                .elements
+            let has = elements
                 .iter()
                 .any(|e| spec.position(e).ok() == Some((i, j)));
             has.then(|| {

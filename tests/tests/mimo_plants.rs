@@ -411,3 +411,70 @@ fn a_three_by_three_spec_gives_a_decoupling_controller_fmu() {
         try_spec(SpecKind::Controller, &bad)
     );
 }
+
+#[test]
+fn a_state_space_plant_spec_equals_its_element_spec() {
+    // The four-tank as ẋ1 = (−x1 + 0.6 u1 + 0.41 u2)/256, ẋ2 = (−x2 + 0.42 u1 + 0.56 u2)/186,
+    // y = x, with the element dead times: the same plant as plants/specs/four_tank.toml.
+    let dir = tempfile::tempdir().unwrap();
+    let text =
+        "name = \"FourTankStateSpace\"\ninputs = [\"u1\", \"u2\"]\noutputs = [\"y1\", \"y2\"]\n\
+        [state_space]\na = [[-0.00390625, 0.0], [0.0, -0.005376344086021506]]\n\
+        b = [[0.00234375, 0.0016015625], [0.002258064516129032, 0.003010752688172043]]\n\
+        c = [[1.0, 0.0], [0.0, 1.0]]\ndelay = [[60.0, 120.0], [120.0, 60.0]]\n";
+    let path = dir.path().join("ss.toml");
+    std::fs::write(&path, text).unwrap();
+    let bin = root().join("target/release");
+    let fmu =
+        quell_package::package_from_spec(SpecKind::Plant, &path, &bin, dir.path(), None).unwrap();
+    let ss = quell_validate::import::Fmu::open(&fmu).unwrap();
+    let tf = open("FourTank.fmu");
+    let trace = |f: &quell_validate::import::Fmu| {
+        let mut m = Master::new(vec![("p".into(), f)]);
+        m.drive(
+            "p.u1",
+            Signal::Sine {
+                amplitude: 1.0,
+                omega: 0.01,
+                phase: 0.0,
+                offset: 0.2,
+                start: 0.0,
+            },
+        )
+        .unwrap();
+        m.drive(
+            "p.u2",
+            Signal::Step {
+                time: 100.0,
+                after: -0.5,
+                before: 0.0,
+            },
+        )
+        .unwrap();
+        m.parameter("p.time_scale_y1_u2", Value::Real(1.1)).unwrap();
+        m.record("p.y1").unwrap();
+        m.record("p.y2").unwrap();
+        let e = Experiment {
+            start: 0.0,
+            stop: 800.0,
+            step: 0.5,
+            order: Order::GaussSeidel,
+            recording: Recording::AfterExchange,
+        };
+        m.run(&e).unwrap()
+    };
+    let (a, b) = (trace(&ss), trace(&tf));
+    for name in ["p.y1", "p.y2"] {
+        let (x, y) = (a.column(name).unwrap(), b.column(name).unwrap());
+        let err = x
+            .iter()
+            .zip(&y)
+            .fold(0.0f64, |m, (p, q)| m.max((p - q).abs()));
+        let scale = y.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        assert!(scale > 0.1 && err < 1e-12 * scale.max(1.0), "{name}: {err}");
+    }
+    let both = text.replace("[state_space]", "[[elements]]\noutput = \"y1\"\ninput = \"u1\"\nnum = [1.0]\nden = [1.0, 1.0]\n[state_space]");
+    assert!(try_spec(SpecKind::Plant, &both).contains("not both"));
+    let bad = text.replace("c = [[1.0, 0.0], [0.0, 1.0]]", "c = [[1.0, 0.0]]");
+    assert!(try_spec(SpecKind::Plant, &bad).contains("state_space.c must be 2 × 2"));
+}

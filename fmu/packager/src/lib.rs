@@ -15,7 +15,7 @@ pub enum SpecKind {
     /// A controller (`quell_controllers::spec`).
     Controller,
     /// A plant (`quell_plants::spec`, or `quell_plants::mimo_spec` when the spec has
-    /// `elements`).
+    /// `elements` or `state_space`).
     Plant,
 }
 
@@ -100,7 +100,7 @@ pub fn package_from_spec(
                 .map_err(|e| Error::Spec(spec.to_path_buf(), e.to_string()))?;
             if text
                 .parse::<toml::Table>()
-                .is_ok_and(|t| t.contains_key("elements"))
+                .is_ok_and(|t| t.contains_key("elements") || t.contains_key("state_space"))
             {
                 package_spec::<MimoSpecPlant>(spec, "quell_mimo_plant", binary_dir, out_dir, date)
             } else {
