@@ -478,3 +478,49 @@ fn a_state_space_plant_spec_equals_its_element_spec() {
     let bad = text.replace("c = [[1.0, 0.0], [0.0, 1.0]]", "c = [[1.0, 0.0]]");
     assert!(try_spec(SpecKind::Plant, &bad).contains("state_space.c must be 2 × 2"));
 }
+
+#[test]
+fn mimo_closed_loops_converge_at_first_order_as_the_step_halves() {
+    // Through the FMUs and the master: the four-tank direct method (controller dead times on
+    // the held error) and the Shell MAADC (MIMO DOB). The IAE differences between successive
+    // halvings of h shrink by 2 (first order, the order of the held-signal coupling). The
+    // V-structure FMUs hold their couplings over fixed 0.1 s substeps, a second error that
+    // does not shrink with h; their substep convergence is tested in control/tests.
+    use quell_validate::scenario::Scenario;
+    for (file, case, metric, stop, steps) in [
+        (
+            "four_tank_5_5_1.toml",
+            "direct_d1",
+            "y1",
+            600.0,
+            [2.0, 1.0, 0.5, 0.25],
+        ),
+        (
+            "shell_heavy_oil_6_3.toml",
+            "maadc_r1",
+            "y1",
+            1200.0,
+            [2.0, 1.0, 0.5, 0.25],
+        ),
+    ] {
+        let mut s = Scenario::load(&root().join("validate/scenarios").join(file)).unwrap();
+        s.stop = stop;
+        let fmus = s.import(&quell_tests::fmu_dir()).unwrap();
+        let iae: Vec<f64> = steps
+            .iter()
+            .map(|h| {
+                let r = s.run_case(s.case(case).unwrap(), &fmus, Some(*h)).unwrap();
+                r.metrics[metric].iae
+            })
+            .collect();
+        let d: Vec<f64> = iae.windows(2).map(|w| w[0] - w[1]).collect();
+        println!("{file} {case}: IAE {iae:?}, differences {d:?}");
+        for pair in d.windows(2) {
+            let ratio = pair[0] / pair[1];
+            assert!(
+                (ratio - 2.0).abs() < 0.25,
+                "{file} {case}: ratio {ratio} ({iae:?})"
+            );
+        }
+    }
+}
