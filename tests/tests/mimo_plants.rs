@@ -524,3 +524,31 @@ fn mimo_closed_loops_converge_at_first_order_as_the_step_halves() {
         }
     }
 }
+
+#[test]
+fn a_state_space_controller_model_designs_the_same_controller() {
+    // fmu/specs/four_tank_direct.toml with its [[model]] replaced by the four-tank's A, B, C
+    // and dead-time matrix: the same C11 … C22 (frequency response on a grid) and it exports.
+    use quell_controllers::mimo_spec::MimoControllerSpec;
+    let text = std::fs::read_to_string(root().join("fmu/specs/four_tank_direct.toml")).unwrap();
+    let head = text.split("[[model]]").next().unwrap();
+    let ss_text = format!(
+        "{head}[model_state_space]\na = [[-0.00390625, 0.0], [0.0, -0.005376344086021506]]\n\
+         b = [[0.00234375, 0.0016015625], [0.002258064516129032, 0.0030107526881720434]]\n\
+         c = [[1.0, 0.0], [0.0, 1.0]]\ndelay = [[60.0, 120.0], [120.0, 60.0]]\n"
+    );
+    let a: MimoControllerSpec = toml::from_str(&text).unwrap();
+    let b: MimoControllerSpec = toml::from_str(&ss_text).unwrap();
+    let (ca, _) = a.controller_matrix(&a.lambda).unwrap();
+    let (cb, _) = b.controller_matrix(&b.lambda).unwrap();
+    for k in -40..=0 {
+        let s = num_complex::Complex64::new(0.0, 10f64.powf(k as f64 / 10.0));
+        let (x, y) = (ca.eval(s), cb.eval(s));
+        assert!((&x - &y).norm() <= 1e-9 * x.norm(), "ω = {}", s.im);
+    }
+    assert!(try_spec(SpecKind::Controller, &ss_text).starts_with("ok"));
+    let both = format!(
+        "{text}\n[model_state_space]\na = [[-1.0]]\nb = [[1.0, 1.0]]\nc = [[1.0], [1.0]]\n"
+    );
+    assert!(try_spec(SpecKind::Controller, &both).contains("not both"));
+}

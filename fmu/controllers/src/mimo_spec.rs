@@ -19,6 +19,7 @@
 //! num = [1.0]
 //! den = [256.0, 1.0]
 //! delay = 60.0
+//! # or, instead of [[model]]: [model_state_space] with a, b, c, optional d and delay matrices
 //! [[controller]]                      # imc-matrix: C elements, u ← e of an output
 //! output = "u1"                       # the plant input the element drives
 //! input = "y1"                        # the output whose IMC error it takes
@@ -35,7 +36,7 @@ use quell_control::decoupling::{direct_2x2, inverted_2x2};
 use quell_control::direct_nxn::direct_nxn;
 use quell_control::mimo_imc::{MimoImc, Observer};
 use quell_control::tf::TransferFunction;
-use quell_control::tfm::{ElementSpec, TfMatrix};
+use quell_control::tfm::{ElementSpec, StateSpaceSpec, TfMatrix};
 use quell_control::vstructure::v_design_2x2;
 use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
 use serde::{Deserialize, Serialize};
@@ -96,8 +97,12 @@ pub struct MimoControllerSpec {
     /// Filter time constants per loop (decoupling-direct).
     #[serde(default)]
     pub lambda: Vec<f64>,
-    /// Model elements.
+    /// Model elements (or give `model_state_space`).
+    #[serde(default)]
     pub model: Vec<ElementSpec>,
+    /// The model as A, B, C, D (and dead times), instead of `[[model]]` elements.
+    #[serde(default)]
+    pub model_state_space: Option<StateSpaceSpec>,
     /// Controller elements (imc-matrix).
     #[serde(default)]
     pub controller: Vec<ElementSpec>,
@@ -144,7 +149,17 @@ impl MimoControllerSpec {
 
     /// The model matrix.
     pub fn model_matrix(&self) -> Result<TfMatrix, String> {
-        TfMatrix::from_elements(&self.outputs, &self.inputs, &self.model, |_, _| None)
+        let elements = match (&self.model_state_space, self.model.is_empty()) {
+            (Some(ss), true) => ss.elements(&self.outputs, &self.inputs)?,
+            (None, false) => self.model.clone(),
+            (Some(_), false) => {
+                return Err("give either [[model]] or [model_state_space], not both".into())
+            }
+            (None, true) => {
+                return Err("the controller needs [[model]] or [model_state_space]".into())
+            }
+        };
+        TfMatrix::from_elements(&self.outputs, &self.inputs, &elements, |_, _| None)
     }
 
     /// The controller matrix C and, for inverted decoupling, the feedback K (u = C e + K u)

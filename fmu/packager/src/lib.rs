@@ -74,9 +74,10 @@ pub fn package_from_spec(
         SpecKind::Controller => {
             let text = std::fs::read_to_string(spec)
                 .map_err(|e| Error::Spec(spec.to_path_buf(), e.to_string()))?;
-            let mimo = text
-                .parse::<toml::Table>()
-                .is_ok_and(|t| t.get("model").is_some_and(toml::Value::is_array));
+            let mimo = text.parse::<toml::Table>().is_ok_and(|t| {
+                t.get("model").is_some_and(toml::Value::is_array)
+                    || t.contains_key("model_state_space")
+            });
             if mimo {
                 package_spec::<MimoSpecController>(
                     spec,
