@@ -20,6 +20,7 @@ pub mod history;
 pub mod imc;
 pub mod mimo_imc;
 pub mod network;
+pub mod nonlinear;
 pub mod propagate;
 pub mod roots;
 pub mod sensitivity;

@@ -1,0 +1,50 @@
+//! Nonlinear control-affine models and their differential geometry (Dasgupta chapters 7-10):
+//! ẋ = f(x) + Σ_j g_j(x)·v_j, y_i = h_i(x).
+//!
+//! Models are written once, generic over the scalar type ([`Scalar`]: `f64` or a dual number
+//! of `num-dual`), so that Quell computes every Lie derivative L_f^k h_i and L_{g_j} L_f^k h_i,
+//! the relative degrees, the characteristic matrix and the linearized zero dynamics from the
+//! model alone, exactly (forward-mode automatic differentiation, no finite differences), see
+//! [`lie`]. The thesis's models are in [`models`].
+
+pub mod lie;
+pub mod models;
+
+use num_dual::DualNum;
+
+/// The scalar types a model is evaluated with: `f64` and (nested) dual numbers over it.
+pub trait Scalar: DualNum<Primitive = f64> + Copy {}
+
+impl<T: DualNum<Primitive = f64> + Copy> Scalar for T {}
+
+/// A control-affine model ẋ = f(x) + Σ_j g_j(x) v_j, y = h(x), generic over the scalar type.
+pub trait ControlAffine {
+    /// State names, in order (their number is the state dimension n).
+    fn states(&self) -> Vec<String>;
+    /// Input names (m).
+    fn inputs(&self) -> Vec<String>;
+    /// Output names (p).
+    fn outputs(&self) -> Vec<String>;
+    /// The drift f(x), n values.
+    fn f<T: Scalar>(&self, x: &[T]) -> Vec<T>;
+    /// The input vector field g_j(x) of input `j`, n values.
+    fn g<T: Scalar>(&self, x: &[T], j: usize) -> Vec<T>;
+    /// The outputs h(x), p values.
+    fn h<T: Scalar>(&self, x: &[T]) -> Vec<T>;
+
+    /// ẋ for state `x` and inputs `v` (plain numbers).
+    fn derivative(&self, x: &[f64], v: &[f64]) -> Vec<f64> {
+        let mut dx = self.f(x);
+        for (j, vj) in v.iter().enumerate() {
+            for (d, gj) in dx.iter_mut().zip(self.g(x, j)) {
+                *d += gj * vj;
+            }
+        }
+        dx
+    }
+}
+
+/// A constant of a model as a scalar of type `T`.
+pub fn c<T: Scalar>(value: f64) -> T {
+    T::from(value)
+}
