@@ -4,8 +4,10 @@
 
 pub mod fopdt;
 pub mod mimo_spec;
+pub mod nonlinear;
 pub mod spec;
 
 pub use fopdt::{Fopdt, FopdtPlantFmu};
 pub use mimo_spec::{MimoPlantSpec, MimoSpecPlant};
+pub use nonlinear::{NonlinearPlant, NonlinearPlantSpec};
 pub use spec::{PlantSpec, SisoSpecPlant};

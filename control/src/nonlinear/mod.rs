@@ -7,6 +7,7 @@
 //! model alone, exactly (forward-mode automatic differentiation, no finite differences), see
 //! [`lie`]. The thesis's models are in [`models`].
 
+pub mod builtin;
 pub mod integrate;
 pub mod lie;
 pub mod models;

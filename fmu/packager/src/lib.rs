@@ -6,7 +6,7 @@
 use quell_controllers::{MimoSpecController, SisoSpecController};
 use quell_fmu::package::{package_model, PackageError};
 use quell_fmu::{Config, Model};
-use quell_plants::{MimoSpecPlant, SisoSpecPlant};
+use quell_plants::{MimoSpecPlant, NonlinearPlant, SisoSpecPlant};
 use std::path::{Path, PathBuf};
 
 /// What a spec describes.
@@ -15,7 +15,8 @@ pub enum SpecKind {
     /// A controller (`quell_controllers::spec`).
     Controller,
     /// A plant (`quell_plants::spec`, or `quell_plants::mimo_spec` when the spec has
-    /// `elements` or `state_space`).
+    /// `elements` or `state_space`, `quell_plants::nonlinear` when `model` names a built-in
+    /// nonlinear model).
     Plant,
 }
 
@@ -99,9 +100,15 @@ pub fn package_from_spec(
         SpecKind::Plant => {
             let text = std::fs::read_to_string(spec)
                 .map_err(|e| Error::Spec(spec.to_path_buf(), e.to_string()))?;
-            if text
-                .parse::<toml::Table>()
-                .is_ok_and(|t| t.contains_key("elements") || t.contains_key("state_space"))
+            let table = text.parse::<toml::Table>().ok();
+            if table
+                .as_ref()
+                .is_some_and(|t| t.get("model").is_some_and(toml::Value::is_str))
+            {
+                package_spec::<NonlinearPlant>(spec, "quell_nonlinear_plant", binary_dir, out_dir, date)
+            } else if table
+                .as_ref()
+                .is_some_and(|t| t.contains_key("elements") || t.contains_key("state_space"))
             {
                 package_spec::<MimoSpecPlant>(spec, "quell_mimo_plant", binary_dir, out_dir, date)
             } else {

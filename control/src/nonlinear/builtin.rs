@@ -1,0 +1,171 @@
+//! The thesis's nonlinear models behind one type, with their parameters by name, so that a
+//! spec can pick a model and an FMU can expose its parameters (§9.4's off-nominal runs set
+//! them).
+
+use super::models::{Cstr, Fermenter, QuadrupleTank, TestProblemC};
+use super::{ControlAffine, Scalar};
+use serde::{Deserialize, Serialize};
+
+/// One of the built-in models.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Builtin {
+    /// Test Problem C (§7.4.1).
+    TestProblemC,
+    /// The dimensionless CSTR (§7.4.2, §9.4).
+    Cstr(Cstr),
+    /// The continuous fermenter (§8.3.2).
+    Fermenter(Fermenter),
+    /// The quadruple tank (§10.3).
+    QuadrupleTank(QuadrupleTank),
+}
+
+/// A named model parameter: name, nominal value, description.
+pub type Parameter = (&'static str, f64, &'static str);
+
+macro_rules! dispatch {
+    ($self:ident, $m:ident => $e:expr) => {
+        match $self {
+            Builtin::TestProblemC => {
+                let $m = &TestProblemC;
+                $e
+            }
+            Builtin::Cstr($m) => $e,
+            Builtin::Fermenter($m) => $e,
+            Builtin::QuadrupleTank($m) => $e,
+        }
+    };
+}
+
+impl Builtin {
+    /// The model called `name` (`test-problem-c`, `cstr`, `fermenter`, `quadruple-tank`) with
+    /// the thesis's nominal parameters.
+    pub fn named(name: &str) -> Result<Self, String> {
+        Ok(match name {
+            "test-problem-c" => Self::TestProblemC,
+            "cstr" => Self::Cstr(Cstr::default()),
+            "fermenter" => Self::Fermenter(Fermenter::default()),
+            "quadruple-tank" => Self::QuadrupleTank(QuadrupleTank::default()),
+            other => {
+                return Err(format!(
+                    "unknown model \"{other}\"; built-in models are test-problem-c, cstr, fermenter, quadruple-tank"
+                ))
+            }
+        })
+    }
+
+    /// The thesis's initial state: the equilibrium at zero input where the thesis starts from
+    /// one. For the CSTR the thesis prints (0.625, 0.48), which is not an equilibrium (there
+    /// ẋ1 = −0.026); the equilibrium at u = 0 near it, (0.61321, 0.47170), is used.
+    pub fn initial_state(&self) -> Vec<f64> {
+        match self {
+            Self::TestProblemC => vec![0.0, 0.0],
+            Self::Cstr(_) => vec![0.613_211_651_158_976_8, 0.471_701_270_122_289_85],
+            Self::Fermenter(_) => vec![0.0, 0.0],
+            Self::QuadrupleTank(_) => QuadrupleTank::OPERATING_POINT.to_vec(),
+        }
+    }
+
+    /// The parameters an FMU exposes, with their current values.
+    pub fn parameters(&self) -> Vec<Parameter> {
+        match self {
+            Self::TestProblemC => Vec::new(),
+            Self::Cstr(m) => vec![
+                ("damkohler", m.damkohler, "Damkoehler number D_a"),
+                ("alpha", m.alpha, "Dimensionless coefficient alpha"),
+                ("beta", m.beta, "Dimensionless heat-transfer coefficient beta"),
+                ("gamma", m.gamma, "Dimensionless activation energy gamma"),
+                ("B", m.b, "Dimensionless heat of reaction B"),
+            ],
+            Self::Fermenter(m) => vec![
+                ("V", m.volume, "Volume V"),
+                ("S_F", m.feed, "Substrate feed concentration S_F"),
+                ("Y", m.yield_coefficient, "Yield coefficient Y"),
+                ("mu_max", m.mu_max, "Maximal growth rate mu_max"),
+                ("K1", m.k1, "Saturation parameter K1"),
+                ("K2", m.k2, "Inhibition parameter K2"),
+                ("X0", m.x0, "Operating-point biomass X0"),
+                ("S0", m.s0, "Operating-point substrate S0"),
+                ("F0", m.f0, "Operating-point feed rate F0"),
+            ],
+            Self::QuadrupleTank(m) => vec![
+                ("A1", m.area[0], "Cross-section of tank 1 (cm2)"),
+                ("A2", m.area[1], "Cross-section of tank 2 (cm2)"),
+                ("A3", m.area[2], "Cross-section of tank 3 (cm2)"),
+                ("A4", m.area[3], "Cross-section of tank 4 (cm2)"),
+                ("a1", m.outlet[0], "Outlet of tank 1 (cm2)"),
+                ("a2", m.outlet[1], "Outlet of tank 2 (cm2)"),
+                ("a3", m.outlet[2], "Outlet of tank 3 (cm2)"),
+                ("a4", m.outlet[3], "Outlet of tank 4 (cm2)"),
+                ("k1", m.pump[0], "Pump 1 gain (cm3/(V s))"),
+                ("k2", m.pump[1], "Pump 2 gain (cm3/(V s))"),
+                ("gamma1", m.valve[0], "Valve setting gamma1"),
+                ("gamma2", m.valve[1], "Valve setting gamma2"),
+                ("k_c", m.sensor, "Level sensor gain (V/cm)"),
+                ("g", m.gravity, "Gravity (cm/s2)"),
+            ],
+        }
+    }
+
+    /// The model with its parameters set to `values` (in the order of [`Builtin::parameters`]).
+    pub fn with_parameters(&self, values: &[f64]) -> Result<Self, String> {
+        let expected = self.parameters().len();
+        if values.len() != expected {
+            return Err(format!("{expected} parameters expected, {} given", values.len()));
+        }
+        if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(format!("parameter {} = {v} is not finite", self.parameters()[i].0));
+        }
+        let v = values;
+        Ok(match self {
+            Self::TestProblemC => Self::TestProblemC,
+            Self::Cstr(_) => Self::Cstr(Cstr {
+                damkohler: v[0],
+                alpha: v[1],
+                beta: v[2],
+                gamma: v[3],
+                b: v[4],
+            }),
+            Self::Fermenter(_) => Self::Fermenter(Fermenter {
+                volume: v[0],
+                feed: v[1],
+                yield_coefficient: v[2],
+                mu_max: v[3],
+                k1: v[4],
+                k2: v[5],
+                x0: v[6],
+                s0: v[7],
+                f0: v[8],
+            }),
+            Self::QuadrupleTank(_) => Self::QuadrupleTank(QuadrupleTank {
+                area: [v[0], v[1], v[2], v[3]],
+                outlet: [v[4], v[5], v[6], v[7]],
+                pump: [v[8], v[9]],
+                valve: [v[10], v[11]],
+                sensor: v[12],
+                gravity: v[13],
+            }),
+        })
+    }
+}
+
+impl ControlAffine for Builtin {
+    fn states(&self) -> Vec<String> {
+        dispatch!(self, m => m.states())
+    }
+    fn inputs(&self) -> Vec<String> {
+        dispatch!(self, m => m.inputs())
+    }
+    fn outputs(&self) -> Vec<String> {
+        dispatch!(self, m => m.outputs())
+    }
+    fn f<T: Scalar>(&self, x: &[T]) -> Vec<T> {
+        dispatch!(self, m => m.f(x))
+    }
+    fn g<T: Scalar>(&self, x: &[T], j: usize) -> Vec<T> {
+        dispatch!(self, m => m.g(x, j))
+    }
+    fn h<T: Scalar>(&self, x: &[T]) -> Vec<T> {
+        dispatch!(self, m => m.h(x))
+    }
+}
