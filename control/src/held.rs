@@ -128,6 +128,24 @@ impl HeldSystem {
         }
     }
 
+    /// Sets the state to the equilibrium for `external` held forever, x = −A⁻¹ B w (the
+    /// matched initial condition of a filter bank). Only for systems without dead times and
+    /// with an invertible A; returns false, changing nothing, otherwise.
+    pub fn settle(&mut self, external: &[f64]) -> bool {
+        if !self.histories.is_empty() || external.len() != self.external {
+            return false;
+        }
+        let w = nalgebra::DVector::from_column_slice(external);
+        let rhs = -(&self.system.b * w);
+        match self.system.a.clone().lu().solve(&rhs) {
+            Some(x) if x.iter().all(|v| v.is_finite()) => {
+                self.x = x;
+                true
+            }
+            _ => false,
+        }
+    }
+
     /// The state vector.
     pub fn state(&self) -> &DVector<f64> {
         &self.x

@@ -81,7 +81,10 @@ impl NonlinearPlantSpec {
     /// The initial state.
     pub fn initial_state(&self) -> Result<Vec<f64>, String> {
         let model = self.builtin()?;
-        let x0 = self.initial.clone().unwrap_or_else(|| model.initial_state());
+        let x0 = self
+            .initial
+            .clone()
+            .unwrap_or_else(|| model.initial_state());
         if x0.len() != model.states().len() || x0.iter().any(|v| !v.is_finite()) {
             return Err(format!(
                 "initial must be {} finite values (states {:?})",
@@ -128,10 +131,17 @@ fn variables(spec: &NonlinearPlantSpec) -> Vec<Variable> {
     let Ok(model) = spec.builtin() else {
         return Vec::new();
     };
-    let x0 = spec.initial_state().unwrap_or_else(|_| model.initial_state());
+    let x0 = spec
+        .initial_state()
+        .unwrap_or_else(|_| model.initial_state());
     let mut v = Vec::new();
     for (j, u) in model.inputs().iter().enumerate() {
-        v.push(Variable::real_input(u.clone(), vr::INPUT + j as u32, 0.0, format!("Plant input {u}")));
+        v.push(Variable::real_input(
+            u.clone(),
+            vr::INPUT + j as u32,
+            0.0,
+            format!("Plant input {u}"),
+        ));
         v.push(Variable::real_input(
             format!("d_{u}"),
             vr::INPUT_DISTURBANCE + j as u32,
@@ -157,8 +167,12 @@ fn variables(spec: &NonlinearPlantSpec) -> Vec<Variable> {
         let d = format!("d_{y}");
         let n = format!("n_{y}");
         v.push(
-            Variable::real_output(y.clone(), vr::OUTPUT + i as u32, format!("Output {y} = h(x) + d_{y}"))
-                .depends_on(&[d.as_str()]),
+            Variable::real_output(
+                y.clone(),
+                vr::OUTPUT + i as u32,
+                format!("Output {y} = h(x) + d_{y}"),
+            )
+            .depends_on(&[d.as_str()]),
         );
         v.push(
             Variable::real_output(
@@ -176,7 +190,12 @@ fn variables(spec: &NonlinearPlantSpec) -> Vec<Variable> {
         );
     }
     for (p, (name, value, description)) in model.parameters().into_iter().enumerate() {
-        v.push(Variable::real_parameter(name, vr::PARAMETER + p as u32, value, description));
+        v.push(Variable::real_parameter(
+            name,
+            vr::PARAMETER + p as u32,
+            value,
+            description,
+        ));
     }
     for (k, x) in model.states().iter().enumerate() {
         v.push(Variable::real_parameter(
@@ -187,8 +206,24 @@ fn variables(spec: &NonlinearPlantSpec) -> Vec<Variable> {
         ));
     }
     let tol = Tolerance::default();
-    v.push(Variable::real_parameter("rtol", vr::RTOL, tol.rtol, "Relative tolerance of the adaptive integrator").min(1e-15));
-    v.push(Variable::real_parameter("atol", vr::ATOL, tol.atol, "Absolute tolerance of the adaptive integrator").min(1e-300));
+    v.push(
+        Variable::real_parameter(
+            "rtol",
+            vr::RTOL,
+            tol.rtol,
+            "Relative tolerance of the adaptive integrator",
+        )
+        .min(1e-15),
+    );
+    v.push(
+        Variable::real_parameter(
+            "atol",
+            vr::ATOL,
+            tol.atol,
+            "Absolute tolerance of the adaptive integrator",
+        )
+        .min(1e-300),
+    );
     v
 }
 
@@ -253,7 +288,13 @@ impl Model for NonlinearPlant {
         if !(rtol > 0.0 && atol > 0.0) {
             return Err(format!("rtol = {rtol} and atol = {atol} must be positive"));
         }
-        Ok(Self { model, x, suggestion: 0.0, rtol, atol })
+        Ok(Self {
+            model,
+            x,
+            suggestion: 0.0,
+            rtol,
+            atol,
+        })
     }
 
     fn calculate_outputs(&self, _t: f64, values: &mut Values) {
@@ -277,8 +318,14 @@ impl Model for NonlinearPlant {
         };
         let model = self.model;
         let mut x = self.x.clone();
-        self.suggestion = integrate(|x| model.derivative(x, &v), &mut x, h, self.suggestion, &tol)
-            .map_err(|e| e.to_string())?;
+        self.suggestion = integrate(
+            |x| model.derivative(x, &v),
+            &mut x,
+            h,
+            self.suggestion,
+            &tol,
+        )
+        .map_err(|e| e.to_string())?;
         self.x = x;
         Ok(())
     }

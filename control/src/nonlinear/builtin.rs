@@ -73,7 +73,11 @@ impl Builtin {
             Self::Cstr(m) => vec![
                 ("damkohler", m.damkohler, "Damkoehler number D_a"),
                 ("alpha", m.alpha, "Dimensionless coefficient alpha"),
-                ("beta", m.beta, "Dimensionless heat-transfer coefficient beta"),
+                (
+                    "beta",
+                    m.beta,
+                    "Dimensionless heat-transfer coefficient beta",
+                ),
                 ("gamma", m.gamma, "Dimensionless activation energy gamma"),
                 ("B", m.b, "Dimensionless heat of reaction B"),
             ],
@@ -111,10 +115,16 @@ impl Builtin {
     pub fn with_parameters(&self, values: &[f64]) -> Result<Self, String> {
         let expected = self.parameters().len();
         if values.len() != expected {
-            return Err(format!("{expected} parameters expected, {} given", values.len()));
+            return Err(format!(
+                "{expected} parameters expected, {} given",
+                values.len()
+            ));
         }
         if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !v.is_finite()) {
-            return Err(format!("parameter {} = {v} is not finite", self.parameters()[i].0));
+            return Err(format!(
+                "parameter {} = {v} is not finite",
+                self.parameters()[i].0
+            ));
         }
         let v = values;
         Ok(match self {

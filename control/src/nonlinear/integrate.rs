@@ -37,7 +37,9 @@ pub enum IntegrationError {
         state: Vec<f64>,
     },
     /// More internal steps than allowed (a stiff or exploding model).
-    #[error("more than {0} internal steps in one communication step (stiff or unbounded dynamics)")]
+    #[error(
+        "more than {0} internal steps in one communication step (stiff or unbounded dynamics)"
+    )]
     TooManySteps(usize),
     /// The tolerance is not usable.
     #[error("tolerance rtol = {rtol}, atol = {atol} is invalid: both must be positive and finite")]
@@ -55,12 +57,41 @@ const A: [[f64; 6]; 7] = [
     [1.0 / 5.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     [3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0, 0.0],
     [44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0, 0.0],
-    [19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0.0, 0.0],
-    [9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0, 0.0],
-    [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0],
+    [
+        19372.0 / 6561.0,
+        -25360.0 / 2187.0,
+        64448.0 / 6561.0,
+        -212.0 / 729.0,
+        0.0,
+        0.0,
+    ],
+    [
+        9017.0 / 3168.0,
+        -355.0 / 33.0,
+        46732.0 / 5247.0,
+        49.0 / 176.0,
+        -5103.0 / 18656.0,
+        0.0,
+    ],
+    [
+        35.0 / 384.0,
+        0.0,
+        500.0 / 1113.0,
+        125.0 / 192.0,
+        -2187.0 / 6784.0,
+        11.0 / 84.0,
+    ],
 ];
 /// Fifth-order weights (the last row of A, first-same-as-last).
-const B5: [f64; 7] = [35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0, 0.0];
+const B5: [f64; 7] = [
+    35.0 / 384.0,
+    0.0,
+    500.0 / 1113.0,
+    125.0 / 192.0,
+    -2187.0 / 6784.0,
+    11.0 / 84.0,
+    0.0,
+];
 /// Fourth-order weights.
 const B4: [f64; 7] = [
     5179.0 / 57600.0,
@@ -93,9 +124,16 @@ pub fn integrate(
     let mut t = 0.0;
     let mut k0 = field(x);
     if !finite(&k0) || !finite(x) {
-        return Err(IntegrationError::NonFinite { at: 0.0, state: x.clone() });
+        return Err(IntegrationError::NonFinite {
+            at: 0.0,
+            state: x.clone(),
+        });
     }
-    let mut dt = if first_step > 0.0 { first_step.min(h) } else { (h * 0.01).max(h.min(1e-6)) };
+    let mut dt = if first_step > 0.0 {
+        first_step.min(h)
+    } else {
+        (h * 0.01).max(h.min(1e-6))
+    };
     let mut steps = 0;
     let mut last_accepted = dt;
     while t < h {
@@ -129,7 +167,10 @@ pub fn integrate(
         if !err.is_finite() || !finite(&x5) {
             dt *= 0.25;
             if dt < h * 1e-14 {
-                return Err(IntegrationError::NonFinite { at: t, state: x.clone() });
+                return Err(IntegrationError::NonFinite {
+                    at: t,
+                    state: x.clone(),
+                });
             }
             continue;
         }
@@ -138,7 +179,11 @@ pub fn integrate(
             *x = x5;
             k0 = k[6].clone();
             last_accepted = dt;
-            let grow = if err == 0.0 { 5.0 } else { (0.9 * err.powf(-0.2)).clamp(0.2, 5.0) };
+            let grow = if err == 0.0 {
+                5.0
+            } else {
+                (0.9 * err.powf(-0.2)).clamp(0.2, 5.0)
+            };
             dt *= grow;
         } else {
             dt *= (0.9 * err.powf(-0.2)).clamp(0.1, 1.0);

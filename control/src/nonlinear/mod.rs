@@ -8,6 +8,7 @@
 //! [`lie`]. The thesis's models are in [`models`].
 
 pub mod builtin;
+pub mod dob;
 pub mod integrate;
 pub mod lie;
 pub mod models;

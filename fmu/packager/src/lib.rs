@@ -105,7 +105,13 @@ pub fn package_from_spec(
                 .as_ref()
                 .is_some_and(|t| t.get("model").is_some_and(toml::Value::is_str))
             {
-                package_spec::<NonlinearPlant>(spec, "quell_nonlinear_plant", binary_dir, out_dir, date)
+                package_spec::<NonlinearPlant>(
+                    spec,
+                    "quell_nonlinear_plant",
+                    binary_dir,
+                    out_dir,
+                    date,
+                )
             } else if table
                 .as_ref()
                 .is_some_and(|t| t.contains_key("elements") || t.contains_key("state_space"))

@@ -1,0 +1,137 @@
+//! The nonlinear disturbance observer with measured states (Dasgupta §7.3, eq. 7.3.1,
+//! Fig. 7.3.2; its MIMO form §10.2):
+//!
+//! D̂ = C(x)⁻¹ (Q s^r y − Q L_f^r h(x)) − Q u,  Q = 1/(τ s + 1)^{r_max},
+//!
+//! with C(x) the characteristic matrix, s^{r_i} Q the approximate differentiator of block #2
+//! and the same Q on the L_f^r h path (block #4) and on u (block #5).
+//!
+//! **Reading of Fig. 7.3.2.** The figure filters y (differentiator) and u but does not say
+//! whether L_f^r h(x) is filtered. Quell filters it with the same Q: then, whenever C(x) is
+//! constant (the CSTR's β, the quadruple tank's diagonal), D̂ = Q·d exactly — the estimate is
+//! the disturbance seen through the filter — and in every case D̂ → d for a constant d
+//! (at rest y^{(r)} = 0 and L_f^r h + C (u + d) = 0). Leaving it unfiltered would make D̂
+//! jump during any transient of x even without a disturbance. For the MIMO thesis
+//! equation 10.2.5, which writes the scalar det C(x)⁻¹ in front, the matrix inverse C(x)⁻¹ is
+//! used (the scalar is not the inverse of a matrix; the issue's own reading).
+//!
+//! The filters are linear with inputs held over each communication step (y, the value of
+//! L_f^r h at the held measured state, u), so they are advanced exactly ([`HeldSystem`]);
+//! the estimate is evaluated at each communication point from the current measured state.
+
+use super::lie::{characteristic_matrix, lie_f};
+use super::ControlAffine;
+use crate::error::DesignError;
+use crate::held::HeldSystem;
+use crate::network::{NetworkBuilder, Signal};
+use crate::tf::FirstOrder;
+use nalgebra::{DMatrix, DVector};
+use serde::{Deserialize, Serialize};
+
+/// A running state-measuring nonlinear DOB for model `M`.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct StateDob<M> {
+    model: M,
+    relative_degree: Vec<usize>,
+    tau: f64,
+    filters: HeldSystem,
+}
+
+fn binomial(n: usize, k: usize) -> f64 {
+    (0..k).fold(1.0, |b, q| b * (n - q) as f64 / (q + 1) as f64)
+}
+
+impl<M: ControlAffine + Clone> StateDob<M> {
+    /// The observer for `model` with relative degrees `r` (from
+    /// [`super::lie::relative_degrees`]) and filter time constant `tau`, at rest.
+    pub fn new(model: M, r: Vec<usize>, tau: f64) -> Result<Self, DesignError> {
+        crate::imc::check_positive("tau", tau)?;
+        let (p, m) = (model.outputs().len(), model.inputs().len());
+        if r.len() != p || p != m || r.iter().any(|ri| *ri == 0) {
+            return Err(DesignError::Degenerate {
+                element: "DOB".into(),
+                why: "the observer needs a square model (inputs = outputs) with a relative degree per output",
+            });
+        }
+        let order = *r.iter().max().expect("non-empty");
+        let lag = FirstOrder::lag(1.0, tau).realize();
+        let mut net = NetworkBuilder::new(2 * p + m);
+        let chain = |net: &mut NetworkBuilder, input: Signal| -> Vec<Signal> {
+            let mut out = vec![input];
+            for _ in 0..order {
+                let next = net.block(&lag, out.last().expect("non-empty").clone());
+                out.push(next);
+            }
+            out
+        };
+        let mut outputs = Vec::new();
+        // Q s^{r_i} y_i = τ^{-r_i} Σ_k (−1)^k C(r_i, k) z_{m+k}, z_j = y/(τs + 1)^j, m = r_max − r_i.
+        for (i, ri) in r.iter().enumerate() {
+            let input = net.input(i);
+            let z = chain(&mut net, input);
+            let base = order - ri;
+            let mut yd = Signal::zero();
+            for k in 0..=*ri {
+                let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+                yd = yd + (sign * binomial(*ri, k) / tau.powi(*ri as i32)) * z[base + k].clone();
+            }
+            outputs.push(yd);
+        }
+        for i in 0..p {
+            let input = net.input(p + i);
+            let z = chain(&mut net, input);
+            outputs.push(z[order].clone());
+        }
+        for j in 0..m {
+            let input = net.input(2 * p + j);
+            let z = chain(&mut net, input);
+            outputs.push(z[order].clone());
+        }
+        Ok(Self {
+            model,
+            relative_degree: r,
+            tau,
+            filters: HeldSystem::with_histories(net.build(&outputs), 2 * p + m, Vec::new()),
+        })
+    }
+
+    fn external(&self, y: &[f64], x: &[f64], u: &[f64]) -> Vec<f64> {
+        let lf: Vec<f64> = self
+            .relative_degree
+            .iter()
+            .enumerate()
+            .map(|(i, ri)| lie_f(&self.model, x, i, *ri))
+            .collect();
+        y.iter().chain(&lf).chain(u).copied().collect()
+    }
+
+    /// The estimate D̂ at `t` for measured outputs `y`, states `x` and inputs `u`; None where
+    /// C(x) is singular.
+    pub fn estimate(&self, t: f64, y: &[f64], x: &[f64], u: &[f64]) -> Option<Vec<f64>> {
+        let p = y.len();
+        let z = self.filters.outputs(t, &self.external(y, x, u));
+        let c = characteristic_matrix(&self.model, x, &self.relative_degree);
+        let c = DMatrix::from_fn(p, p, |i, j| c[i][j]);
+        let rhs = DVector::from_fn(p, |i, _| z[i] - z[p + i]);
+        let v = c.lu().solve(&rhs)?;
+        Some((0..p).map(|j| v[j] - z[2 * p + j]).collect())
+    }
+
+    /// Puts the filters at rest on the current signals (matched initial conditions: D̂ starts
+    /// at the disturbance that holds the model at x with input u, −C⁻¹ L_f^r h − u at rest).
+    pub fn initialize(&mut self, y: &[f64], x: &[f64], u: &[f64]) {
+        let w = self.external(y, x, u);
+        self.filters.settle(&w);
+    }
+
+    /// Advances the filters from `t` to `t + h` with `y`, `x` and `u` held.
+    pub fn step(&mut self, t: f64, h: f64, y: &[f64], x: &[f64], u: &[f64]) {
+        let w = self.external(y, x, u);
+        self.filters.step_groups(t, h, &w, &[]);
+    }
+
+    /// The filter time constant.
+    pub fn tau(&self) -> f64 {
+        self.tau
+    }
+}
