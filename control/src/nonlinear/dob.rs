@@ -47,7 +47,7 @@ impl<M: ControlAffine + Clone> StateDob<M> {
     pub fn new(model: M, r: Vec<usize>, tau: f64) -> Result<Self, DesignError> {
         crate::imc::check_positive("tau", tau)?;
         let (p, m) = (model.outputs().len(), model.inputs().len());
-        if r.len() != p || p != m || r.iter().any(|ri| *ri == 0) {
+        if r.len() != p || p != m || r.contains(&0) {
             return Err(DesignError::Degenerate {
                 element: "DOB".into(),
                 why: "the observer needs a square model (inputs = outputs) with a relative degree per output",
