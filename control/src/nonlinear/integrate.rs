@@ -146,9 +146,9 @@ pub fn integrate(
             dt = h - t;
         }
         let mut k: Vec<Vec<f64>> = vec![k0.clone()];
-        for stage in 1..7 {
+        for row in A.iter().skip(1) {
             let xs: Vec<f64> = (0..n)
-                .map(|i| x[i] + dt * (0..stage).map(|s| A[stage][s] * k[s][i]).sum::<f64>())
+                .map(|i| x[i] + dt * k.iter().zip(row).map(|(ks, a)| a * ks[i]).sum::<f64>())
                 .collect();
             k.push(field(&xs));
         }
