@@ -439,6 +439,7 @@ fn a_state_space_plant_spec_equals_its_element_spec() {
                 phase: 0.0,
                 offset: 0.2,
                 start: 0.0,
+                stop: None,
             },
         )
         .unwrap();

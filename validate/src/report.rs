@@ -180,7 +180,7 @@ pub fn section(
                 } else {
                     format!("{} × ", c.claim.factor)
                 },
-                c.claim.larger,
+                c.claim.larger.as_deref().unwrap_or("bound"),
                 c.values.1,
                 match (c.holds, c.claim.holds) {
                     (true, true) => "yes".to_string(),

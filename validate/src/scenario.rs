@@ -107,8 +107,13 @@ pub struct Claim {
     pub metric: String,
     /// Case expected to have the smaller value.
     pub smaller: String,
-    /// Case expected to have the larger value.
-    pub larger: String,
+    /// Case expected to have the larger value (or give `below`).
+    #[serde(default)]
+    pub larger: Option<String>,
+    /// A bound the smaller case's value must stay under, instead of another case (for
+    /// statements like "the estimation error is negligible"; the scenario says why the bound).
+    #[serde(default)]
+    pub below: Option<f64>,
     /// Multiplies the larger case's value (default 1).
     #[serde(default = "one")]
     pub factor: f64,
@@ -394,7 +399,13 @@ impl Scenario {
                     claim.text, claim.factor
                 )));
             }
-            for case in [&claim.smaller, &claim.larger] {
+            if claim.larger.is_some() == claim.below.is_some() {
+                return Err(self.invalid(format!(
+                    "claim \"{}\": give either larger (a case) or below (a bound)",
+                    claim.text
+                )));
+            }
+            for case in std::iter::once(&claim.smaller).chain(claim.larger.as_ref()) {
                 if !names.contains(case.as_str()) {
                     return Err(
                         self.invalid(format!("claim \"{}\": no case \"{case}\"", claim.text))
@@ -543,6 +554,7 @@ impl Scenario {
                     phase: 0.0,
                     offset: 0.0,
                     start: self.start,
+                    stop: None,
                 };
                 let existing = case
                     .signals
@@ -585,7 +597,12 @@ impl Scenario {
                         .and_then(|r| r.metrics.get(metric))
                         .and_then(|m| m.get(kind))
                 };
-                let (a, b) = (get(&claim.smaller)?, get(&claim.larger)?);
+                let a = get(&claim.smaller)?;
+                let b = match (&claim.larger, claim.below) {
+                    (Some(case), _) => get(case)?,
+                    (None, Some(bound)) => bound,
+                    (None, None) => return None,
+                };
                 Some(ClaimResult {
                     claim: claim.clone(),
                     values: (a, b),

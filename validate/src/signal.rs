@@ -52,7 +52,8 @@ pub enum Signal {
         #[serde(default = "half")]
         duty: f64,
     },
-    /// offset + amplitude·sin(omega·(t − start) + phase) from `start` on (offset before).
+    /// offset + amplitude·sin(omega·(t − start) + phase) from `start` on (offset before), until
+    /// `stop` if given (offset after: a sine packet).
     Sine {
         /// Amplitude.
         amplitude: f64,
@@ -67,6 +68,9 @@ pub enum Signal {
         /// Start time in s.
         #[serde(default)]
         start: f64,
+        /// End of the packet in s.
+        #[serde(default)]
+        stop: Option<f64>,
     },
     /// offset + slope·(t − start) from `start` on, held after `stop` if given.
     Ramp {
@@ -161,12 +165,19 @@ impl Signal {
                 phase,
                 offset,
                 start,
+                stop,
             } => {
                 finite("amplitude", *amplitude)?;
                 finite("omega", *omega)?;
                 finite("phase", *phase)?;
                 finite("offset", *offset)?;
-                finite("start", *start)
+                finite("start", *start)?;
+                match stop {
+                    Some(s) if !(s.is_finite() && *s > *start) => Err(format!(
+                        "stop = {s} must be finite and after start = {start}"
+                    )),
+                    _ => Ok(()),
+                }
             }
             Signal::Ramp {
                 slope,
@@ -261,8 +272,9 @@ impl Signal {
                 phase,
                 offset,
                 start,
+                stop,
             } => {
-                if t < *start {
+                if t < *start || stop.is_some_and(|s| t >= s) {
                     *offset
                 } else {
                     offset + amplitude * (omega * (t - start) + phase).sin()

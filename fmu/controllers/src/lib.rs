@@ -5,8 +5,10 @@
 
 pub mod fopdt_imc_mdob;
 pub mod mimo_spec;
+pub mod nonlinear_spec;
 pub mod spec;
 
 pub use fopdt_imc_mdob::FopdtImcMdob;
 pub use mimo_spec::{MimoControllerSpec, MimoSpecController};
+pub use nonlinear_spec::{NonlinearControllerSpec, NonlinearSpecController};
 pub use spec::{ControllerSpec, SisoSpecController};

@@ -3,7 +3,7 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
-use quell_controllers::{MimoSpecController, SisoSpecController};
+use quell_controllers::{MimoSpecController, NonlinearSpecController, SisoSpecController};
 use quell_fmu::package::{package_model, PackageError};
 use quell_fmu::{Config, Model};
 use quell_plants::{MimoSpecPlant, NonlinearPlant, SisoSpecPlant};
@@ -79,7 +79,18 @@ pub fn package_from_spec(
                 t.get("model").is_some_and(toml::Value::is_array)
                     || t.contains_key("model_state_space")
             });
-            if mimo {
+            let nonlinear = text
+                .parse::<toml::Table>()
+                .is_ok_and(|t| t.get("model").is_some_and(toml::Value::is_str));
+            if nonlinear {
+                package_spec::<NonlinearSpecController>(
+                    spec,
+                    "quell_nonlinear_controller",
+                    binary_dir,
+                    out_dir,
+                    date,
+                )
+            } else if mimo {
                 package_spec::<MimoSpecController>(
                     spec,
                     "quell_mimo_controller",

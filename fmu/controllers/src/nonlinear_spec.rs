@@ -1,0 +1,335 @@
+//! Nonlinear observer FMUs from a spec naming a built-in control-affine model (thesis
+//! chapters 7 and 10). Quell derives everything from the model: the Lie derivatives, the
+//! relative degrees (checked constant over the spec's operating region), the characteristic
+//! matrix (checked non-singular there) and the zero dynamics at the operating point (refused
+//! when unstable unless `allow_unstable_zero_dynamics`).
+//!
+//! ```toml
+//! kind = "dob-states"            # §7.3 / §10.2: DOB with measured states
+//! model = "cstr"                 # test-problem-c, cstr, fermenter, quadruple-tank
+//! name = "CstrStateDob"
+//! tau = 0.02                     # filter time constant
+//! [parameters]                   # optional: the model's nominal parameters
+//! [region]                       # the operating region (a box of states)
+//! lower = [0.3, 0.0]
+//! upper = [0.9, 2.0]
+//! ```
+//!
+//! The FMU's inputs are the plant inputs `<input>` (u), the measured outputs `<output>` and
+//! the measured states `<state>`; its outputs the estimates `d_hat_<input>`. The filters
+//! start at rest on the inputs present at the first communication point (matched initial
+//! conditions).
+
+use quell_control::nonlinear::builtin::Builtin;
+use quell_control::nonlinear::dob::StateDob;
+use quell_control::nonlinear::lie::{
+    check_characteristic_matrix, check_minimum_phase, relative_degrees, zero_dynamics_eigenvalues,
+    Region,
+};
+use quell_control::nonlinear::ControlAffine;
+use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The nonlinear controller kind.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum NonlinearKind {
+    /// The DOB with measured states (§7.3; MIMO §10.2).
+    DobStates,
+}
+
+/// The operating region of a spec.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RegionSpec {
+    /// Lower corner.
+    pub lower: Vec<f64>,
+    /// Upper corner.
+    pub upper: Vec<f64>,
+}
+
+/// A nonlinear controller spec (see the module documentation).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct NonlinearControllerSpec {
+    /// Kind.
+    pub kind: NonlinearKind,
+    /// The built-in model.
+    pub model: String,
+    /// FMU name.
+    pub name: String,
+    /// `modelIdentifier` (default: "quell_" and the lower-case name).
+    #[serde(default)]
+    pub identifier: Option<String>,
+    /// One-line description.
+    #[serde(default)]
+    pub description: String,
+    /// Thesis section.
+    #[serde(default)]
+    pub thesis: String,
+    /// Filter time constant.
+    pub tau: f64,
+    /// Nominal parameter values that differ from the thesis's.
+    #[serde(default)]
+    pub parameters: BTreeMap<String, f64>,
+    /// The operating point (default: the model's initial state).
+    #[serde(default)]
+    pub operating_point: Option<Vec<f64>>,
+    /// The operating region.
+    pub region: RegionSpec,
+    /// Build even if the zero dynamics are unstable at the operating point.
+    #[serde(default)]
+    pub allow_unstable_zero_dynamics: bool,
+}
+
+impl NonlinearControllerSpec {
+    /// The `modelIdentifier`.
+    pub fn identifier(&self) -> String {
+        self.identifier
+            .clone()
+            .unwrap_or_else(|| quell_fmu::describe::identifier_for(&self.name))
+    }
+
+    /// The model with the spec's parameters.
+    pub fn builtin(&self) -> Result<Builtin, String> {
+        let model = Builtin::named(&self.model)?;
+        let known = model.parameters();
+        for name in self.parameters.keys() {
+            if !known.iter().any(|(n, _, _)| n == name) {
+                return Err(format!("model {} has no parameter \"{name}\"", self.model));
+            }
+        }
+        let values: Vec<f64> = known
+            .iter()
+            .map(|(n, v, _)| self.parameters.get(*n).copied().unwrap_or(*v))
+            .collect();
+        model.with_parameters(&values)
+    }
+
+    /// The region with its operating point.
+    pub fn region(&self) -> Result<Region, String> {
+        let model = self.builtin()?;
+        Ok(Region {
+            lower: self.region.lower.clone(),
+            upper: self.region.upper.clone(),
+            point: self
+                .operating_point
+                .clone()
+                .unwrap_or_else(|| model.initial_state()),
+        })
+    }
+
+    /// Relative degrees, checked over the region, with the characteristic matrix and the zero
+    /// dynamics checked too.
+    pub fn relative_degrees(&self) -> Result<Vec<usize>, String> {
+        let model = self.builtin()?;
+        let region = self.region()?;
+        let r = relative_degrees(&model, &region).map_err(|e| e.to_string())?;
+        check_characteristic_matrix(&model, &region, &r).map_err(|e| e.to_string())?;
+        if r.iter().sum::<usize>() < model.states().len() {
+            let z =
+                zero_dynamics_eigenvalues(&model, &region.point, &r).map_err(|e| e.to_string())?;
+            if !self.allow_unstable_zero_dynamics {
+                check_minimum_phase(&z).map_err(|e| e.to_string())?;
+            }
+        }
+        Ok(r)
+    }
+}
+
+impl SpecFile for NonlinearControllerSpec {
+    fn check(&self) -> Result<(), String> {
+        if self.name.trim().is_empty() {
+            return Err("name is empty".into());
+        }
+        if !(self.tau.is_finite() && self.tau > 0.0) {
+            return Err(format!(
+                "tau = {} must be a finite positive time constant",
+                self.tau
+            ));
+        }
+        self.relative_degrees()?;
+        let mut names: Vec<String> = Vec::new();
+        for v in variables(self) {
+            if names.contains(&v.name) {
+                return Err(format!("the name \"{}\" is used twice", v.name));
+            }
+            names.push(v.name);
+        }
+        Ok(())
+    }
+}
+
+mod vr {
+    pub const INPUT: u32 = 0;
+    pub const OUTPUT: u32 = 100;
+    pub const STATE: u32 = 200;
+    pub const ESTIMATE: u32 = 300;
+    pub const TAU: u32 = 400;
+    pub const PARAMETER: u32 = 1000;
+}
+
+fn variables(spec: &NonlinearControllerSpec) -> Vec<Variable> {
+    let Ok(model) = spec.builtin() else {
+        return Vec::new();
+    };
+    let mut v = Vec::new();
+    let mut deps = Vec::new();
+    for (j, u) in model.inputs().iter().enumerate() {
+        v.push(Variable::real_input(
+            u.clone(),
+            vr::INPUT + j as u32,
+            0.0,
+            format!("Plant input {u}"),
+        ));
+        deps.push(u.clone());
+    }
+    for (i, y) in model.outputs().iter().enumerate() {
+        v.push(Variable::real_input(
+            y.clone(),
+            vr::OUTPUT + i as u32,
+            0.0,
+            format!("Measured output {y}"),
+        ));
+        deps.push(y.clone());
+    }
+    for (k, x) in model.states().iter().enumerate() {
+        v.push(Variable::real_input(
+            x.clone(),
+            vr::STATE + k as u32,
+            0.0,
+            format!("Measured state {x}"),
+        ));
+        deps.push(x.clone());
+    }
+    let refs: Vec<&str> = deps.iter().map(String::as_str).collect();
+    for (j, u) in model.inputs().iter().enumerate() {
+        v.push(
+            Variable::real_output(
+                format!("d_hat_{u}"),
+                vr::ESTIMATE + j as u32,
+                format!("Estimated disturbance at {u}"),
+            )
+            .depends_on(&refs),
+        );
+    }
+    v.push(
+        Variable::real_parameter("tau", vr::TAU, spec.tau, "Filter time constant of the DOB")
+            .unit("s")
+            .min(1e-9),
+    );
+    for (p, (name, value, description)) in model.parameters().into_iter().enumerate() {
+        v.push(Variable::real_parameter(
+            name,
+            vr::PARAMETER + p as u32,
+            value,
+            description,
+        ));
+    }
+    v
+}
+
+/// The spec-driven nonlinear DOB.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct NonlinearSpecController {
+    dob: StateDob<Builtin>,
+    /// Whether the filters have been put at rest on the signals of the first step.
+    started: bool,
+    inputs: usize,
+    outputs: usize,
+    states: usize,
+}
+
+impl NonlinearSpecController {
+    fn signals(&self, values: &Values) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let read = |base: u32, n: usize| (0..n as u32).map(|k| values.real(base + k)).collect();
+        (
+            read(vr::OUTPUT, self.outputs),
+            read(vr::STATE, self.states),
+            read(vr::INPUT, self.inputs),
+        )
+    }
+}
+
+impl Model for NonlinearSpecController {
+    type Config = NonlinearControllerSpec;
+
+    fn info(spec: &NonlinearControllerSpec) -> ModelInfo {
+        ModelInfo {
+            name: spec.name.clone(),
+            identifier: spec.identifier(),
+            description: if spec.description.is_empty() {
+                format!("Nonlinear DOB with measured states for {}", spec.model)
+            } else {
+                spec.description.clone()
+            },
+            thesis_section: spec.thesis.clone(),
+            documentation: format!(
+                "<p>Nonlinear disturbance observer with measured states for the built-in model <code>{}</code>: \
+                 D&#770; = C(x)<sup>-1</sup>(Q s<sup>r</sup> y &minus; Q L<sub>f</sub><sup>r</sup>h(x)) &minus; Q u, \
+                 Q = 1/(&tau; s + 1)<sup>r</sup>, with the Lie derivatives computed by automatic differentiation. \
+                 The filters act on the inputs held over each step and are advanced exactly.</p>",
+                spec.model
+            ),
+            default_experiment: (0.0, 10.0, 0.001),
+        }
+    }
+
+    fn variables(spec: &NonlinearControllerSpec) -> Vec<Variable> {
+        variables(spec)
+    }
+
+    fn new(spec: &NonlinearControllerSpec, values: &Values) -> Result<Self, String> {
+        let nominal = spec.builtin()?;
+        let parameters: Vec<f64> = (0..nominal.parameters().len() as u32)
+            .map(|p| values.real(vr::PARAMETER + p))
+            .collect();
+        let model = nominal.with_parameters(&parameters)?;
+        let r = spec.relative_degrees()?;
+        let dob = StateDob::new(model, r, values.real(vr::TAU)).map_err(|e| e.to_string())?;
+        Ok(Self {
+            dob,
+            started: false,
+            inputs: model.inputs().len(),
+            outputs: model.outputs().len(),
+            states: model.states().len(),
+        })
+    }
+
+    fn calculate_outputs(&self, t: f64, values: &mut Values) {
+        let (y, x, u) = self.signals(values);
+        // Before the first step the filters are taken at rest on the signals present now,
+        // whatever the master set during initialization.
+        let settled;
+        let dob = if self.started {
+            &self.dob
+        } else {
+            let mut d = self.dob.clone();
+            d.initialize(&y, &x, &u);
+            settled = d;
+            &settled
+        };
+        let estimate = dob
+            .estimate(t, &y, &x, &u)
+            .unwrap_or_else(|| vec![f64::NAN; self.inputs]);
+        for (j, d) in estimate.iter().enumerate() {
+            values.set_real(vr::ESTIMATE + j as u32, *d);
+        }
+    }
+
+    fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<(), String> {
+        let (y, x, u) = self.signals(values);
+        if self.dob.estimate(t, &y, &x, &u).is_none() {
+            return Err(format!(
+                "the characteristic matrix is singular at the measured state x = {x:?}"
+            ));
+        }
+        if !self.started {
+            self.dob.initialize(&y, &x, &u);
+            self.started = true;
+        }
+        self.dob.step(t, h, &y, &x, &u);
+        Ok(())
+    }
+}
