@@ -11,6 +11,7 @@ pub mod builtin;
 pub mod dob;
 pub mod integrate;
 pub mod lie;
+pub mod maadc;
 pub mod models;
 
 use num_dual::DualNum;
