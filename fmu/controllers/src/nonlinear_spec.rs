@@ -22,10 +22,12 @@
 
 use quell_control::nonlinear::builtin::Builtin;
 use quell_control::nonlinear::dob::StateDob;
+use quell_control::nonlinear::integrate::Tolerance;
 use quell_control::nonlinear::lie::{
     check_characteristic_matrix, check_minimum_phase, relative_degrees, zero_dynamics_eigenvalues,
     Region,
 };
+use quell_control::nonlinear::maadc::{NonlinearMaadc, NonlinearMaadcDesign};
 use quell_control::nonlinear::ControlAffine;
 use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
 use serde::{Deserialize, Serialize};
@@ -37,6 +39,9 @@ use std::collections::BTreeMap;
 pub enum NonlinearKind {
     /// The DOB with measured states (§7.3; MIMO §10.2).
     DobStates,
+    /// Nonlinear IMC with the observer DOB of §8.2 (MAADC, Fig. 9.2.1); `dob_enabled =
+    /// false` runs the nonlinear IMC alone (§9.3). SISO.
+    Maadc,
 }
 
 /// The operating region of a spec.
@@ -68,8 +73,11 @@ pub struct NonlinearControllerSpec {
     /// Thesis section.
     #[serde(default)]
     pub thesis: String,
-    /// Filter time constant.
+    /// DOB filter time constant.
     pub tau: f64,
+    /// IMC filter time constant (maadc only).
+    #[serde(default)]
+    pub lambda: Option<f64>,
     /// Nominal parameter values that differ from the thesis's.
     #[serde(default)]
     pub parameters: BTreeMap<String, f64>,
@@ -149,6 +157,28 @@ impl SpecFile for NonlinearControllerSpec {
                 self.tau
             ));
         }
+        match (self.kind, self.lambda) {
+            (NonlinearKind::Maadc, Some(l)) if l.is_finite() && l > 0.0 => {}
+            (NonlinearKind::Maadc, other) => {
+                return Err(format!(
+                    "maadc needs lambda, a finite positive IMC filter time constant (got {other:?})"
+                ))
+            }
+            (NonlinearKind::DobStates, Some(_)) => {
+                return Err("lambda applies to kind maadc only".into())
+            }
+            (NonlinearKind::DobStates, None) => {}
+        }
+        if self.kind == NonlinearKind::Maadc {
+            let model = self.builtin()?;
+            if model.inputs().len() != 1 || model.outputs().len() != 1 {
+                return Err(format!(
+                    "maadc is for SISO models; {} has {} inputs",
+                    self.model,
+                    model.inputs().len()
+                ));
+            }
+        }
         self.relative_degrees()?;
         let mut names: Vec<String> = Vec::new();
         for v in variables(self) {
@@ -167,13 +197,23 @@ mod vr {
     pub const STATE: u32 = 200;
     pub const ESTIMATE: u32 = 300;
     pub const TAU: u32 = 400;
+    pub const SETPOINT: u32 = 500;
+    pub const U_C: u32 = 600;
+    pub const Y_MODEL: u32 = 601;
+    pub const LAMBDA: u32 = 602;
+    pub const RTOL: u32 = 603;
+    pub const DOB_ENABLED: u32 = 0;
     pub const PARAMETER: u32 = 1000;
+    pub const INITIAL: u32 = 2000;
 }
 
 fn variables(spec: &NonlinearControllerSpec) -> Vec<Variable> {
     let Ok(model) = spec.builtin() else {
         return Vec::new();
     };
+    if spec.kind == NonlinearKind::Maadc {
+        return maadc_variables(spec, &model);
+    }
     let mut v = Vec::new();
     let mut deps = Vec::new();
     for (j, u) in model.inputs().iter().enumerate() {
@@ -230,12 +270,89 @@ fn variables(spec: &NonlinearControllerSpec) -> Vec<Variable> {
     v
 }
 
-/// The spec-driven nonlinear DOB.
+fn maadc_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Variable> {
+    let (u, y) = (model.inputs()[0].clone(), model.outputs()[0].clone());
+    let r = format!("r_{y}");
+    let deps = [r.as_str(), y.as_str()];
+    let mut v = vec![
+        Variable::real_input(r.clone(), vr::SETPOINT, 0.0, format!("Setpoint of {y}")),
+        Variable::real_input(y.clone(), vr::OUTPUT, 0.0, format!("Measured {y}")),
+        Variable::real_output(
+            u.clone(),
+            vr::INPUT,
+            format!("Plant input {u} = u_c - d_hat"),
+        )
+        .depends_on(&deps),
+        Variable::real_output(
+            format!("d_hat_{u}"),
+            vr::ESTIMATE,
+            format!("Estimated disturbance at {u}"),
+        )
+        .depends_on(&deps),
+        Variable::real_output("u_c", vr::U_C, "Nonlinear IMC output").depends_on(&deps),
+        Variable::real_output("y_model", vr::Y_MODEL, "Internal model output h(z_c)")
+            .depends_on(&[]),
+        Variable::real_parameter(
+            "lambda",
+            vr::LAMBDA,
+            spec.lambda.unwrap_or(1.0),
+            "IMC filter time constant",
+        )
+        .unit("s")
+        .min(1e-9),
+        Variable::real_parameter("tau", vr::TAU, spec.tau, "DOB filter time constant")
+            .unit("s")
+            .min(1e-9),
+        Variable::boolean_parameter(
+            "dob_enabled",
+            vr::DOB_ENABLED,
+            true,
+            "Use the DOB (false = nonlinear IMC alone)",
+        ),
+        Variable::real_parameter(
+            "rtol",
+            vr::RTOL,
+            1e-10,
+            "Relative tolerance of the adaptive integrator",
+        )
+        .min(1e-15),
+    ];
+    for (p, (name, value, description)) in model.parameters().into_iter().enumerate() {
+        v.push(Variable::real_parameter(
+            name,
+            vr::PARAMETER + p as u32,
+            value,
+            format!("Model: {description}"),
+        ));
+    }
+    let x0 = spec
+        .operating_point
+        .clone()
+        .unwrap_or_else(|| model.initial_state());
+    for (k, x) in model.states().iter().enumerate() {
+        v.push(Variable::real_parameter(
+            format!("x0_{x}"),
+            vr::INITIAL + k as u32,
+            x0[k],
+            format!("Initial state {x} of the controller's models"),
+        ));
+    }
+    v
+}
+
+/// What a nonlinear controller FMU runs.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+enum Runtime {
+    /// §7.3 / §10.2, with whether the filters were put at rest on the first step's signals.
+    StateDob(StateDob<Builtin>, bool),
+    /// §9: nonlinear IMC or MAADC.
+    Maadc(NonlinearMaadc<Builtin>),
+}
+
+/// The spec-driven nonlinear observer or controller.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct NonlinearSpecController {
-    dob: StateDob<Builtin>,
-    /// Whether the filters have been put at rest on the signals of the first step.
-    started: bool,
+    runtime: Runtime,
     inputs: usize,
     outputs: usize,
     states: usize,
@@ -256,20 +373,30 @@ impl Model for NonlinearSpecController {
     type Config = NonlinearControllerSpec;
 
     fn info(spec: &NonlinearControllerSpec) -> ModelInfo {
+        let (what, formula) = match spec.kind {
+            NonlinearKind::DobStates => (
+                "Nonlinear DOB with measured states",
+                "D&#770; = C(x)<sup>-1</sup>(Q s<sup>r</sup> y &minus; Q L<sub>f</sub><sup>r</sup>h(x)) &minus; Q u, \
+                 Q = 1/(&tau; s + 1)<sup>r</sup>; the filters act on the inputs held over each step and are advanced exactly",
+            ),
+            NonlinearKind::Maadc => (
+                "Nonlinear IMC + observer DOB (MAADC)",
+                "u = u<sub>c</sub> &minus; D&#770;: u<sub>c</sub> from the Hirschorn inverse of the internal model with the \
+                 filter 1/(&lambda; s + 1)<sup>r</sup> on r &minus; y + h(z<sub>c</sub>), D&#770; from the observer of &sect;8.2; \
+                 one ODE per step integrated adaptively to <code>rtol</code>",
+            ),
+        };
         ModelInfo {
             name: spec.name.clone(),
             identifier: spec.identifier(),
             description: if spec.description.is_empty() {
-                format!("Nonlinear DOB with measured states for {}", spec.model)
+                format!("{what} for {}", spec.model)
             } else {
                 spec.description.clone()
             },
             thesis_section: spec.thesis.clone(),
             documentation: format!(
-                "<p>Nonlinear disturbance observer with measured states for the built-in model <code>{}</code>: \
-                 D&#770; = C(x)<sup>-1</sup>(Q s<sup>r</sup> y &minus; Q L<sub>f</sub><sup>r</sup>h(x)) &minus; Q u, \
-                 Q = 1/(&tau; s + 1)<sup>r</sup>, with the Lie derivatives computed by automatic differentiation. \
-                 The filters act on the inputs held over each step and are advanced exactly.</p>",
+                "<p>{what} for the built-in model <code>{}</code>, Lie derivatives by automatic differentiation: {formula}.</p>",
                 spec.model
             ),
             default_experiment: (0.0, 10.0, 0.001),
@@ -287,10 +414,32 @@ impl Model for NonlinearSpecController {
             .collect();
         let model = nominal.with_parameters(&parameters)?;
         let r = spec.relative_degrees()?;
-        let dob = StateDob::new(model, r, values.real(vr::TAU)).map_err(|e| e.to_string())?;
+        let runtime = match spec.kind {
+            NonlinearKind::DobStates => Runtime::StateDob(
+                StateDob::new(model, r, values.real(vr::TAU)).map_err(|e| e.to_string())?,
+                false,
+            ),
+            NonlinearKind::Maadc => {
+                let x0: Vec<f64> = (0..model.states().len() as u32)
+                    .map(|k| values.real(vr::INITIAL + k))
+                    .collect();
+                let design = NonlinearMaadcDesign {
+                    relative_degree: r[0],
+                    lambda: values.real(vr::LAMBDA),
+                    tau: values.real(vr::TAU),
+                    dob: values.boolean(vr::DOB_ENABLED),
+                };
+                let tol = Tolerance {
+                    rtol: values.real(vr::RTOL),
+                    ..Tolerance::default()
+                };
+                Runtime::Maadc(
+                    NonlinearMaadc::new(model, design, &x0, tol).map_err(|e| e.to_string())?,
+                )
+            }
+        };
         Ok(Self {
-            dob,
-            started: false,
+            runtime,
             inputs: model.inputs().len(),
             outputs: model.outputs().len(),
             states: model.states().len(),
@@ -298,38 +447,60 @@ impl Model for NonlinearSpecController {
     }
 
     fn calculate_outputs(&self, t: f64, values: &mut Values) {
-        let (y, x, u) = self.signals(values);
-        // Before the first step the filters are taken at rest on the signals present now,
-        // whatever the master set during initialization.
-        let settled;
-        let dob = if self.started {
-            &self.dob
-        } else {
-            let mut d = self.dob.clone();
-            d.initialize(&y, &x, &u);
-            settled = d;
-            &settled
-        };
-        let estimate = dob
-            .estimate(t, &y, &x, &u)
-            .unwrap_or_else(|| vec![f64::NAN; self.inputs]);
-        for (j, d) in estimate.iter().enumerate() {
-            values.set_real(vr::ESTIMATE + j as u32, *d);
+        match &self.runtime {
+            Runtime::StateDob(dob, started) => {
+                let (y, x, u) = self.signals(values);
+                // Before the first step the filters are taken at rest on the signals present
+                // now, whatever the master set during initialization.
+                let settled;
+                let dob = if *started {
+                    dob
+                } else {
+                    let mut d = dob.clone();
+                    d.initialize(&y, &x, &u);
+                    settled = d;
+                    &settled
+                };
+                let estimate = dob
+                    .estimate(t, &y, &x, &u)
+                    .unwrap_or_else(|| vec![f64::NAN; self.inputs]);
+                for (j, d) in estimate.iter().enumerate() {
+                    values.set_real(vr::ESTIMATE + j as u32, *d);
+                }
+            }
+            Runtime::Maadc(c) => {
+                let o = c.outputs(values.real(vr::SETPOINT), values.real(vr::OUTPUT));
+                values.set_real(vr::INPUT, o.u);
+                values.set_real(vr::ESTIMATE, o.d_hat);
+                values.set_real(vr::U_C, o.u_c);
+                values.set_real(vr::Y_MODEL, o.y_model);
+            }
         }
     }
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<(), String> {
-        let (y, x, u) = self.signals(values);
-        if self.dob.estimate(t, &y, &x, &u).is_none() {
-            return Err(format!(
-                "the characteristic matrix is singular at the measured state x = {x:?}"
-            ));
+        let signals = match self.runtime {
+            Runtime::StateDob(..) => Some(self.signals(values)),
+            Runtime::Maadc(_) => None,
+        };
+        match &mut self.runtime {
+            Runtime::StateDob(dob, started) => {
+                let (y, x, u) = signals.expect("read above");
+                if dob.estimate(t, &y, &x, &u).is_none() {
+                    return Err(format!(
+                        "the characteristic matrix is singular at the measured state x = {x:?}"
+                    ));
+                }
+                if !*started {
+                    dob.initialize(&y, &x, &u);
+                    *started = true;
+                }
+                dob.step(t, h, &y, &x, &u);
+                Ok(())
+            }
+            Runtime::Maadc(c) => c
+                .step(h, values.real(vr::SETPOINT), values.real(vr::OUTPUT))
+                .map_err(|e| e.to_string()),
         }
-        if !self.started {
-            self.dob.initialize(&y, &x, &u);
-            self.started = true;
-        }
-        self.dob.step(t, h, &y, &x, &u);
-        Ok(())
     }
 }
