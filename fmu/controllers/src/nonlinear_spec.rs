@@ -344,7 +344,7 @@ fn maadc_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Varia
 #[derive(Debug, Clone, Serialize, Deserialize)]
 enum Runtime {
     /// §7.3 / §10.2, with whether the filters were put at rest on the first step's signals.
-    StateDob(StateDob<Builtin>, bool),
+    StateDob(Box<StateDob<Builtin>>, bool),
     /// §9: nonlinear IMC or MAADC.
     Maadc(NonlinearMaadc<Builtin>),
 }
@@ -416,7 +416,7 @@ impl Model for NonlinearSpecController {
         let r = spec.relative_degrees()?;
         let runtime = match spec.kind {
             NonlinearKind::DobStates => Runtime::StateDob(
-                StateDob::new(model, r, values.real(vr::TAU)).map_err(|e| e.to_string())?,
+                Box::new(StateDob::new(model, r, values.real(vr::TAU)).map_err(|e| e.to_string())?),
                 false,
             ),
             NonlinearKind::Maadc => {
@@ -453,10 +453,10 @@ impl Model for NonlinearSpecController {
                 // Before the first step the filters are taken at rest on the signals present
                 // now, whatever the master set during initialization.
                 let settled;
-                let dob = if *started {
+                let dob: &StateDob<Builtin> = if *started {
                     dob
                 } else {
-                    let mut d = dob.clone();
+                    let mut d = (**dob).clone();
                     d.initialize(&y, &x, &u);
                     settled = d;
                     &settled
