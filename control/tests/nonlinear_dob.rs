@@ -61,3 +61,51 @@ fn with_a_constant_input_gain_the_estimate_is_the_filtered_disturbance() {
     println!("max |D̂ − Q d|: {a:e} at h = 1 ms, {b:e} at 0.5 ms");
     assert!(a < 0.05 && (a / b - 2.0).abs() < 0.3, "{a:e} {b:e}");
 }
+
+fn run_observer(
+    model: Builtin,
+    z0: &[f64],
+    d: impl Fn(f64) -> f64,
+    h: f64,
+    stop: f64,
+) -> Vec<(f64, f64, f64)> {
+    use quell_control::nonlinear::dob::ObserverDob;
+    let mut x = model.initial_state();
+    let mut dob = ObserverDob::new(model, 1, 0.02, z0, Tolerance::default()).unwrap();
+    let (mut s, mut out) = (0.0, Vec::new());
+    for k in 0..(stop / h).round() as usize {
+        let t = k as f64 * h;
+        let y = model.h(&x)[0];
+        out.push((t, dob.estimate(y, 0.0), d(t)));
+        dob.step(h, y, 0.0).unwrap();
+        let v = [d(t)];
+        s = integrate(|x| model.derivative(x, &v), &mut x, h, s, &Tolerance::default()).unwrap();
+    }
+    out
+}
+
+#[test]
+fn the_observer_dob_estimates_constant_disturbances_from_matched_states() {
+    // Test Problem C's zero dynamics are only marginally stable (η' = y + y³: eigenvalue 0),
+    // so its unmeasured state keeps the O(h) error it picks up while y moves: the estimate
+    // settles 5e-6 off. The CSTR's zero dynamics are stable and it converges to rounding.
+    for (name, d, tolerance) in [("cstr", 0.3, 1e-8), ("test-problem-c", -0.5, 1e-4)] {
+        let model = Builtin::named(name).unwrap();
+        let trace = run_observer(model, &model.initial_state(), |_| d, 1e-3, 40.0);
+        let (_, est, _) = *trace.last().unwrap();
+        assert!((est - d).abs() <= tolerance, "{name}: D̂ = {est}, d = {d}");
+    }
+}
+
+#[test]
+fn an_observer_initial_mismatch_decays_with_the_zero_dynamics() {
+    // Fermenter (§8.3.2): the observer starts at z = (0.5, 0) while the plant is at the
+    // operating point (0, 0); no disturbance. The output part matches, the biomass mismatch
+    // decays with the stable zero dynamics, and so does the estimation error.
+    let model = Builtin::named("fermenter").unwrap();
+    let trace = run_observer(model, &[0.5, 0.0], |_| 0.0, 1e-3, 30.0);
+    let early = trace[100].1.abs();
+    let late = trace.last().unwrap().1.abs();
+    println!("|D̂| at 0.1 h: {early:e}, at 30 h: {late:e}");
+    assert!(early > 1e-3 && late < 1e-6 * early.max(1.0), "{early} {late}");
+}

@@ -135,3 +135,132 @@ impl<M: ControlAffine + Clone> StateDob<M> {
         self.tau
     }
 }
+
+/// The nonlinear DOB with an embedded state observer (Dasgupta §8.2, eq. 8.2.5, Fig. 8.2.2)
+/// for a SISO model of relative degree r, when the states are not measured:
+/// ż = f(z) + g(z) v̂, v̂ = (Q s^r y − L_f^r h(z))/L_g L_f^{r−1} h(z), D̂ = v̂ − Q u,
+/// Q = 1/(τ s + 1)^r. The observer's output h(z) follows Q·y, so for a linear model D̂ = Q·d
+/// exactly; an initial mismatch between z(0) and the plant decays with the zero dynamics
+/// (the fermenter case of §8.3.2). One ODE in (z, y filter, u filter) per communication step
+/// with y and u held, integrated adaptively.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct ObserverDob<M> {
+    model: M,
+    relative_degree: usize,
+    tau: f64,
+    /// [z (n), y filter (r), u filter (r)].
+    state: Vec<f64>,
+    started: bool,
+    suggestion: f64,
+    tolerance: (f64, f64),
+}
+
+impl<M: ControlAffine + Clone> ObserverDob<M> {
+    /// The observer with its model at `z0`.
+    pub fn new(
+        model: M,
+        relative_degree: usize,
+        tau: f64,
+        z0: &[f64],
+        tol: super::integrate::Tolerance,
+    ) -> Result<Self, DesignError> {
+        crate::imc::check_positive("tau", tau)?;
+        let n = model.states().len();
+        if model.inputs().len() != 1 || model.outputs().len() != 1 || z0.len() != n {
+            return Err(DesignError::Degenerate {
+                element: "DOB".into(),
+                why: "the observer DOB here is for SISO models, with an initial state per model state",
+            });
+        }
+        if relative_degree == 0 || relative_degree >= super::lie::MAX_ORDER {
+            return Err(DesignError::Parameter {
+                name: "relative_degree",
+                value: relative_degree as f64,
+                expected: "the model's relative degree, between 1 and 3",
+            });
+        }
+        let mut state = vec![0.0; n + 2 * relative_degree];
+        state[..n].copy_from_slice(z0);
+        Ok(Self {
+            model,
+            relative_degree,
+            tau,
+            state,
+            started: false,
+            suggestion: 0.0,
+            tolerance: (tol.rtol, tol.atol),
+        })
+    }
+
+    fn chain_output_derivative(&self, input: f64, chain: &[f64]) -> f64 {
+        let r = chain.len();
+        (0..=r)
+            .map(|k| {
+                let w = if k == 0 { input } else { chain[k - 1] };
+                let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+                sign * binomial(r, k) * w
+            })
+            .sum::<f64>()
+            / self.tau.powi(r as i32)
+    }
+
+    fn v_hat(&self, s: &[f64], y: f64) -> f64 {
+        let (n, r) = (self.model.states().len(), self.relative_degree);
+        let z = &s[..n];
+        let yd = self.chain_output_derivative(y, &s[n..n + r]);
+        (yd - lie_f(&self.model, z, 0, r)) / super::lie::lie_g_lie_f(&self.model, z, 0, 0, r - 1)
+    }
+
+    fn field(&self, s: &[f64], y: f64, u: f64) -> Vec<f64> {
+        let (n, r) = (self.model.states().len(), self.relative_degree);
+        let mut ds = self.model.derivative(&s[..n], &[self.v_hat(s, y)]);
+        for (k, base) in [(n, y), (n + r, u)] {
+            for j in 0..r {
+                let previous = if j == 0 { base } else { s[k + j - 1] };
+                ds.push((previous - s[k + j]) / self.tau);
+            }
+        }
+        ds
+    }
+
+    fn start(&mut self, y: f64, u: f64) {
+        if self.started {
+            return;
+        }
+        let (n, r) = (self.model.states().len(), self.relative_degree);
+        for j in 0..r {
+            self.state[n + j] = y;
+            self.state[n + r + j] = u;
+        }
+        self.started = true;
+    }
+
+    /// The estimate D̂ for measurement `y` and plant input `u` (the filters are put at rest on
+    /// them first if this is the first instant).
+    pub fn estimate(&self, y: f64, u: f64) -> f64 {
+        let mut c = self.clone();
+        c.start(y, u);
+        let (n, r) = (c.model.states().len(), c.relative_degree);
+        c.v_hat(&c.state, y) - c.state[n + 2 * r - 1]
+    }
+
+    /// The observer's state estimate z.
+    pub fn state_estimate(&self) -> &[f64] {
+        &self.state[..self.model.states().len()]
+    }
+
+    /// Advances by `h` with `y` and `u` held.
+    pub fn step(&mut self, h: f64, y: f64, u: f64) -> Result<(), super::integrate::IntegrationError> {
+        self.start(y, u);
+        let tol = super::integrate::Tolerance {
+            rtol: self.tolerance.0,
+            atol: self.tolerance.1,
+            ..Default::default()
+        };
+        let me = self.clone();
+        let mut s = self.state.clone();
+        self.suggestion = super::integrate::integrate(|x| me.field(x, y, u), &mut s, h, self.suggestion, &tol)?;
+        self.state = s;
+        Ok(())
+    }
+}
