@@ -79,7 +79,14 @@ fn run_observer(
         out.push((t, dob.estimate(y, 0.0), d(t)));
         dob.step(h, y, 0.0).unwrap();
         let v = [d(t)];
-        s = integrate(|x| model.derivative(x, &v), &mut x, h, s, &Tolerance::default()).unwrap();
+        s = integrate(
+            |x| model.derivative(x, &v),
+            &mut x,
+            h,
+            s,
+            &Tolerance::default(),
+        )
+        .unwrap();
     }
     out
 }
@@ -107,5 +114,8 @@ fn an_observer_initial_mismatch_decays_with_the_zero_dynamics() {
     let early = trace[100].1.abs();
     let late = trace.last().unwrap().1.abs();
     println!("|D̂| at 0.1 h: {early:e}, at 30 h: {late:e}");
-    assert!(early > 1e-3 && late < 1e-6 * early.max(1.0), "{early} {late}");
+    assert!(
+        early > 1e-3 && late < 1e-6 * early.max(1.0),
+        "{early} {late}"
+    );
 }

@@ -250,7 +250,12 @@ impl<M: ControlAffine + Clone> ObserverDob<M> {
     }
 
     /// Advances by `h` with `y` and `u` held.
-    pub fn step(&mut self, h: f64, y: f64, u: f64) -> Result<(), super::integrate::IntegrationError> {
+    pub fn step(
+        &mut self,
+        h: f64,
+        y: f64,
+        u: f64,
+    ) -> Result<(), super::integrate::IntegrationError> {
         self.start(y, u);
         let tol = super::integrate::Tolerance {
             rtol: self.tolerance.0,
@@ -259,7 +264,8 @@ impl<M: ControlAffine + Clone> ObserverDob<M> {
         };
         let me = self.clone();
         let mut s = self.state.clone();
-        self.suggestion = super::integrate::integrate(|x| me.field(x, y, u), &mut s, h, self.suggestion, &tol)?;
+        self.suggestion =
+            super::integrate::integrate(|x| me.field(x, y, u), &mut s, h, self.suggestion, &tol)?;
         self.state = s;
         Ok(())
     }

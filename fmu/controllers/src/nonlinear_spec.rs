@@ -21,7 +21,7 @@
 //! conditions).
 
 use quell_control::nonlinear::builtin::Builtin;
-use quell_control::nonlinear::dob::StateDob;
+use quell_control::nonlinear::dob::{ObserverDob, StateDob};
 use quell_control::nonlinear::integrate::Tolerance;
 use quell_control::nonlinear::lie::{
     check_characteristic_matrix, check_minimum_phase, relative_degrees, zero_dynamics_eigenvalues,
@@ -39,6 +39,9 @@ use std::collections::BTreeMap;
 pub enum NonlinearKind {
     /// The DOB with measured states (§7.3; MIMO §10.2).
     DobStates,
+    /// The DOB with an embedded state observer (§8.2): inputs u and y only, the states are
+    /// estimated. SISO.
+    DobObserver,
     /// Nonlinear IMC with the observer DOB of §8.2 (MAADC, Fig. 9.2.1); `dob_enabled =
     /// false` runs the nonlinear IMC alone (§9.3). SISO.
     Maadc,
@@ -164,16 +167,15 @@ impl SpecFile for NonlinearControllerSpec {
                     "maadc needs lambda, a finite positive IMC filter time constant (got {other:?})"
                 ))
             }
-            (NonlinearKind::DobStates, Some(_)) => {
-                return Err("lambda applies to kind maadc only".into())
-            }
-            (NonlinearKind::DobStates, None) => {}
+            (_, Some(_)) => return Err("lambda applies to kind maadc only".into()),
+            (_, None) => {}
         }
-        if self.kind == NonlinearKind::Maadc {
+        if matches!(self.kind, NonlinearKind::Maadc | NonlinearKind::DobObserver) {
             let model = self.builtin()?;
             if model.inputs().len() != 1 || model.outputs().len() != 1 {
                 return Err(format!(
-                    "maadc is for SISO models; {} has {} inputs",
+                    "{:?} is for SISO models; {} has {} inputs",
+                    self.kind,
                     self.model,
                     model.inputs().len()
                 ));
@@ -211,8 +213,10 @@ fn variables(spec: &NonlinearControllerSpec) -> Vec<Variable> {
     let Ok(model) = spec.builtin() else {
         return Vec::new();
     };
-    if spec.kind == NonlinearKind::Maadc {
-        return maadc_variables(spec, &model);
+    match spec.kind {
+        NonlinearKind::Maadc => return maadc_variables(spec, &model),
+        NonlinearKind::DobObserver => return observer_variables(spec, &model),
+        NonlinearKind::DobStates => {}
     }
     let mut v = Vec::new();
     let mut deps = Vec::new();
@@ -340,11 +344,69 @@ fn maadc_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Varia
     v
 }
 
+fn observer_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Variable> {
+    let (u, y) = (model.inputs()[0].clone(), model.outputs()[0].clone());
+    let deps = [u.as_str(), y.as_str()];
+    let mut v = vec![
+        Variable::real_input(u.clone(), vr::INPUT, 0.0, format!("Plant input {u}")),
+        Variable::real_input(y.clone(), vr::OUTPUT, 0.0, format!("Measured {y}")),
+        Variable::real_output(
+            format!("d_hat_{u}"),
+            vr::ESTIMATE,
+            format!("Estimated disturbance at {u}"),
+        )
+        .depends_on(&deps),
+        Variable::real_parameter("tau", vr::TAU, spec.tau, "DOB filter time constant")
+            .unit("s")
+            .min(1e-9),
+        Variable::real_parameter(
+            "rtol",
+            vr::RTOL,
+            1e-10,
+            "Relative tolerance of the adaptive integrator",
+        )
+        .min(1e-15),
+    ];
+    for (k, x) in model.states().iter().enumerate() {
+        v.push(
+            Variable::real_output(
+                format!("z_{x}"),
+                vr::STATE + k as u32,
+                format!("Observer estimate of {x}"),
+            )
+            .depends_on(&[]),
+        );
+    }
+    for (p, (name, value, description)) in model.parameters().into_iter().enumerate() {
+        v.push(Variable::real_parameter(
+            name,
+            vr::PARAMETER + p as u32,
+            value,
+            format!("Model: {description}"),
+        ));
+    }
+    let z0 = spec
+        .operating_point
+        .clone()
+        .unwrap_or_else(|| model.initial_state());
+    for (k, x) in model.states().iter().enumerate() {
+        v.push(Variable::real_parameter(
+            format!("z0_{x}"),
+            vr::INITIAL + k as u32,
+            z0[k],
+            format!("Initial observer state {x}"),
+        ));
+    }
+    v
+}
+
 /// What a nonlinear controller FMU runs.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 enum Runtime {
     /// §7.3 / §10.2, with whether the filters were put at rest on the first step's signals.
     StateDob(Box<StateDob<Builtin>>, bool),
+    /// §8.2: the observer DOB.
+    Observer(ObserverDob<Builtin>),
     /// §9: nonlinear IMC or MAADC.
     Maadc(NonlinearMaadc<Builtin>),
 }
@@ -378,6 +440,11 @@ impl Model for NonlinearSpecController {
                 "Nonlinear DOB with measured states",
                 "D&#770; = C(x)<sup>-1</sup>(Q s<sup>r</sup> y &minus; Q L<sub>f</sub><sup>r</sup>h(x)) &minus; Q u, \
                  Q = 1/(&tau; s + 1)<sup>r</sup>; the filters act on the inputs held over each step and are advanced exactly",
+            ),
+            NonlinearKind::DobObserver => (
+                "Nonlinear DOB with an embedded state observer",
+                "dz/dt = f(z) + g(z) v&#770;, v&#770; = (Q s<sup>r</sup> y &minus; L<sub>f</sub><sup>r</sup>h(z))/L<sub>g</sub>L<sub>f</sub><sup>r-1</sup>h(z), \
+                 D&#770; = v&#770; &minus; Q u; one ODE per step integrated adaptively to <code>rtol</code>",
             ),
             NonlinearKind::Maadc => (
                 "Nonlinear IMC + observer DOB (MAADC)",
@@ -419,6 +486,19 @@ impl Model for NonlinearSpecController {
                 Box::new(StateDob::new(model, r, values.real(vr::TAU)).map_err(|e| e.to_string())?),
                 false,
             ),
+            NonlinearKind::DobObserver => {
+                let z0: Vec<f64> = (0..model.states().len() as u32)
+                    .map(|k| values.real(vr::INITIAL + k))
+                    .collect();
+                let tol = Tolerance {
+                    rtol: values.real(vr::RTOL),
+                    ..Tolerance::default()
+                };
+                Runtime::Observer(
+                    ObserverDob::new(model, r[0], values.real(vr::TAU), &z0, tol)
+                        .map_err(|e| e.to_string())?,
+                )
+            }
             NonlinearKind::Maadc => {
                 let x0: Vec<f64> = (0..model.states().len() as u32)
                     .map(|k| values.real(vr::INITIAL + k))
@@ -468,6 +548,15 @@ impl Model for NonlinearSpecController {
                     values.set_real(vr::ESTIMATE + j as u32, *d);
                 }
             }
+            Runtime::Observer(o) => {
+                values.set_real(
+                    vr::ESTIMATE,
+                    o.estimate(values.real(vr::OUTPUT), values.real(vr::INPUT)),
+                );
+                for (k, z) in o.state_estimate().iter().enumerate() {
+                    values.set_real(vr::STATE + k as u32, *z);
+                }
+            }
             Runtime::Maadc(c) => {
                 let o = c.outputs(values.real(vr::SETPOINT), values.real(vr::OUTPUT));
                 values.set_real(vr::INPUT, o.u);
@@ -481,7 +570,7 @@ impl Model for NonlinearSpecController {
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<(), String> {
         let signals = match self.runtime {
             Runtime::StateDob(..) => Some(self.signals(values)),
-            Runtime::Maadc(_) => None,
+            Runtime::Maadc(_) | Runtime::Observer(_) => None,
         };
         match &mut self.runtime {
             Runtime::StateDob(dob, started) => {
@@ -498,6 +587,9 @@ impl Model for NonlinearSpecController {
                 dob.step(t, h, &y, &x, &u);
                 Ok(())
             }
+            Runtime::Observer(o) => o
+                .step(h, values.real(vr::OUTPUT), values.real(vr::INPUT))
+                .map_err(|e| e.to_string()),
             Runtime::Maadc(c) => c
                 .step(h, values.real(vr::SETPOINT), values.real(vr::OUTPUT))
                 .map_err(|e| e.to_string()),
