@@ -16,7 +16,7 @@ fn run(
     tau: f64,
 ) -> Vec<(f64, f64, f64)> {
     let mut x = model.initial_state();
-    let mut dob = StateDob::new(model, vec![1], tau).unwrap();
+    let mut dob = StateDob::new(model.clone(), vec![1], tau).unwrap();
     dob.initialize(&model.h(&x), &x, &[0.0]);
     let tol = Tolerance::default();
     let (mut s, mut qd) = (0.0, 0.0);
@@ -71,7 +71,7 @@ fn run_observer(
 ) -> Vec<(f64, f64, f64)> {
     use quell_control::nonlinear::dob::ObserverDob;
     let mut x = model.initial_state();
-    let mut dob = ObserverDob::new(model, 1, 0.02, z0, Tolerance::default()).unwrap();
+    let mut dob = ObserverDob::new(model.clone(), 1, 0.02, z0, Tolerance::default()).unwrap();
     let (mut s, mut out) = (0.0, Vec::new());
     for k in 0..(stop / h).round() as usize {
         let t = k as f64 * h;
@@ -98,7 +98,8 @@ fn the_observer_dob_estimates_constant_disturbances_from_matched_states() {
     // settles 5e-6 off. The CSTR's zero dynamics are stable and it converges to rounding.
     for (name, d, tolerance) in [("cstr", 0.3, 1e-8), ("test-problem-c", -0.5, 1e-4)] {
         let model = Builtin::named(name).unwrap();
-        let trace = run_observer(model, &model.initial_state(), |_| d, 1e-3, 40.0);
+        let z0 = model.initial_state();
+        let trace = run_observer(model, &z0, |_| d, 1e-3, 40.0);
         let (_, est, _) = *trace.last().unwrap();
         assert!((est - d).abs() <= tolerance, "{name}: D̂ = {est}, d = {d}");
     }

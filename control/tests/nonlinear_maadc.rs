@@ -16,7 +16,7 @@ fn run(dob: bool, d: f64, setpoint: f64, h: f64, stop: f64) -> Vec<(f64, f64, f6
         tau: 0.02,
         dob,
     };
-    let mut c = NonlinearMaadc::new(model, design, &x0, Tolerance::default()).unwrap();
+    let mut c = NonlinearMaadc::new(model.clone(), design, &x0, Tolerance::default()).unwrap();
     let mut x = x0.clone();
     let (mut s, mut out) = (0.0, Vec::new());
     for k in 0..(stop / h).round() as usize {

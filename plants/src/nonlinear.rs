@@ -2,12 +2,17 @@
 //! from a spec naming the built-in model (chapters 7-10):
 //!
 //! ```toml
-//! model = "cstr"                 # test-problem-c, cstr, fermenter, quadruple-tank
+//! model = "cstr"                 # test-problem-c, cstr, fermenter, quadruple-tank, or "expression"
 //! name = "Cstr"
 //! initial = [0.6132, 0.4717]     # optional: the model's thesis initial state
 //! [parameters]                   # optional: nominal values of the model's parameters
 //! beta = 0.3
 //! ```
+//!
+//! With `model = "expression"` an `[expression]` table gives the model as text: `states`,
+//! `inputs`, `outputs`, `parameters = [["name", value], …]`, `f` (one per state), `g` (per
+//! input, one per state), `h` (one per output) and `initial`
+//! ([`quell_control::nonlinear::expression`]); the derivatives are the same automatic ones.
 //!
 //! Signals: per input j the plant input `<input>` and a process disturbance `d_<input>` added
 //! to it (v = u + d, Fig. 7.3.1); per output a disturbance `d_<output>` and a noise
@@ -19,6 +24,7 @@
 //! step's.
 
 use quell_control::nonlinear::builtin::Builtin;
+use quell_control::nonlinear::expression::ExpressionSpec;
 use quell_control::nonlinear::integrate::{integrate, Tolerance};
 use quell_control::nonlinear::ControlAffine;
 use quell_fmu::{Model, ModelInfo, SpecFile, Values, Variable};
@@ -48,6 +54,10 @@ pub struct NonlinearPlantSpec {
     /// Nominal parameter values that differ from the thesis's.
     #[serde(default)]
     pub parameters: BTreeMap<String, f64>,
+    /// With `model = "expression"`: the model as expressions (states, inputs, outputs,
+    /// parameters, f, g, h, initial).
+    #[serde(default)]
+    pub expression: Option<ExpressionSpec>,
 }
 
 impl NonlinearPlantSpec {
@@ -60,20 +70,20 @@ impl NonlinearPlantSpec {
 
     /// The model with the spec's nominal parameters.
     pub fn builtin(&self) -> Result<Builtin, String> {
-        let model = Builtin::named(&self.model)?;
+        let model = Builtin::from_spec(&self.model, self.expression.as_ref())?;
         let known = model.parameters();
         for name in self.parameters.keys() {
             if !known.iter().any(|(n, _, _)| n == name) {
                 return Err(format!(
                     "model {} has no parameter \"{name}\" (it has {:?})",
                     self.model,
-                    known.iter().map(|p| p.0).collect::<Vec<_>>()
+                    known.iter().map(|p| p.0.as_str()).collect::<Vec<_>>()
                 ));
             }
         }
         let values: Vec<f64> = known
             .iter()
-            .map(|(n, v, _)| self.parameters.get(*n).copied().unwrap_or(*v))
+            .map(|(n, v, _)| self.parameters.get(n).copied().unwrap_or(*v))
             .collect();
         model.with_parameters(&values)
     }
@@ -316,7 +326,7 @@ impl Model for NonlinearPlant {
             atol: self.atol,
             ..Tolerance::default()
         };
-        let model = self.model;
+        let model = &self.model;
         let mut x = self.x.clone();
         self.suggestion = integrate(
             |x| model.derivative(x, &v),

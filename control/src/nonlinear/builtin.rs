@@ -2,12 +2,13 @@
 //! spec can pick a model and an FMU can expose its parameters (§9.4's off-nominal runs set
 //! them).
 
+use super::expression::{ExpressionModel, ExpressionSpec};
 use super::models::{Cstr, Fermenter, QuadrupleTank, TestProblemC};
 use super::{ControlAffine, Scalar};
 use serde::{Deserialize, Serialize};
 
 /// One of the built-in models.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum Builtin {
     /// Test Problem C (§7.4.1).
@@ -18,10 +19,12 @@ pub enum Builtin {
     Fermenter(Fermenter),
     /// The quadruple tank (§10.3).
     QuadrupleTank(QuadrupleTank),
+    /// A model written as expressions in a spec.
+    Expression(Box<ExpressionModel>),
 }
 
 /// A named model parameter: name, nominal value, description.
-pub type Parameter = (&'static str, f64, &'static str);
+pub type Parameter = (String, f64, String);
 
 macro_rules! dispatch {
     ($self:ident, $m:ident => $e:expr) => {
@@ -33,6 +36,7 @@ macro_rules! dispatch {
             Builtin::Cstr($m) => $e,
             Builtin::Fermenter($m) => $e,
             Builtin::QuadrupleTank($m) => $e,
+            Builtin::Expression($m) => $e,
         }
     };
 }
@@ -54,6 +58,16 @@ impl Builtin {
         })
     }
 
+    /// The model a spec names: a built-in one, or `expression` with the spec's expressions.
+    pub fn from_spec(name: &str, expression: Option<&ExpressionSpec>) -> Result<Self, String> {
+        match (name, expression) {
+            ("expression", Some(spec)) => Ok(Self::Expression(Box::new(ExpressionModel::new(spec)?))),
+            ("expression", None) => Err("model = \"expression\" needs an [expression] table with states, inputs, outputs, f, g, h and initial".into()),
+            (other, None) => Self::named(other),
+            (other, Some(_)) => Err(format!("an [expression] table needs model = \"expression\", not \"{other}\"")),
+        }
+    }
+
     /// The thesis's initial state: the equilibrium at zero input where the thesis starts from
     /// one. For the CSTR the thesis prints (0.625, 0.48), which is not an equilibrium (there
     /// ẋ1 = −0.026); the equilibrium at u = 0 near it, (0.61321, 0.47170), is used.
@@ -63,6 +77,7 @@ impl Builtin {
             Self::Cstr(_) => vec![0.613_211_651_158_976_8, 0.471_701_270_122_289_85],
             Self::Fermenter(_) => vec![0.0, 0.0],
             Self::QuadrupleTank(_) => QuadrupleTank::OPERATING_POINT.to_vec(),
+            Self::Expression(m) => m.initial_state(),
         }
     }
 
@@ -70,43 +85,91 @@ impl Builtin {
     pub fn parameters(&self) -> Vec<Parameter> {
         match self {
             Self::TestProblemC => Vec::new(),
+            Self::Expression(m) => m
+                .parameters()
+                .into_iter()
+                .map(|(n, v)| {
+                    let d = format!("Model parameter {n}");
+                    (n, v, d)
+                })
+                .collect(),
             Self::Cstr(m) => vec![
-                ("damkohler", m.damkohler, "Damkoehler number D_a"),
-                ("alpha", m.alpha, "Dimensionless coefficient alpha"),
                 (
-                    "beta",
-                    m.beta,
-                    "Dimensionless heat-transfer coefficient beta",
+                    "damkohler".into(),
+                    m.damkohler,
+                    "Damkoehler number D_a".into(),
                 ),
-                ("gamma", m.gamma, "Dimensionless activation energy gamma"),
-                ("B", m.b, "Dimensionless heat of reaction B"),
+                (
+                    "alpha".into(),
+                    m.alpha,
+                    "Dimensionless coefficient alpha".into(),
+                ),
+                (
+                    "beta".into(),
+                    m.beta,
+                    "Dimensionless heat-transfer coefficient beta".into(),
+                ),
+                (
+                    "gamma".into(),
+                    m.gamma,
+                    "Dimensionless activation energy gamma".into(),
+                ),
+                ("B".into(), m.b, "Dimensionless heat of reaction B".into()),
             ],
             Self::Fermenter(m) => vec![
-                ("V", m.volume, "Volume V"),
-                ("S_F", m.feed, "Substrate feed concentration S_F"),
-                ("Y", m.yield_coefficient, "Yield coefficient Y"),
-                ("mu_max", m.mu_max, "Maximal growth rate mu_max"),
-                ("K1", m.k1, "Saturation parameter K1"),
-                ("K2", m.k2, "Inhibition parameter K2"),
-                ("X0", m.x0, "Operating-point biomass X0"),
-                ("S0", m.s0, "Operating-point substrate S0"),
-                ("F0", m.f0, "Operating-point feed rate F0"),
+                ("V".into(), m.volume, "Volume V".into()),
+                (
+                    "S_F".into(),
+                    m.feed,
+                    "Substrate feed concentration S_F".into(),
+                ),
+                (
+                    "Y".into(),
+                    m.yield_coefficient,
+                    "Yield coefficient Y".into(),
+                ),
+                (
+                    "mu_max".into(),
+                    m.mu_max,
+                    "Maximal growth rate mu_max".into(),
+                ),
+                ("K1".into(), m.k1, "Saturation parameter K1".into()),
+                ("K2".into(), m.k2, "Inhibition parameter K2".into()),
+                ("X0".into(), m.x0, "Operating-point biomass X0".into()),
+                ("S0".into(), m.s0, "Operating-point substrate S0".into()),
+                ("F0".into(), m.f0, "Operating-point feed rate F0".into()),
             ],
             Self::QuadrupleTank(m) => vec![
-                ("A1", m.area[0], "Cross-section of tank 1 (cm2)"),
-                ("A2", m.area[1], "Cross-section of tank 2 (cm2)"),
-                ("A3", m.area[2], "Cross-section of tank 3 (cm2)"),
-                ("A4", m.area[3], "Cross-section of tank 4 (cm2)"),
-                ("a1", m.outlet[0], "Outlet of tank 1 (cm2)"),
-                ("a2", m.outlet[1], "Outlet of tank 2 (cm2)"),
-                ("a3", m.outlet[2], "Outlet of tank 3 (cm2)"),
-                ("a4", m.outlet[3], "Outlet of tank 4 (cm2)"),
-                ("k1", m.pump[0], "Pump 1 gain (cm3/(V s))"),
-                ("k2", m.pump[1], "Pump 2 gain (cm3/(V s))"),
-                ("gamma1", m.valve[0], "Valve setting gamma1"),
-                ("gamma2", m.valve[1], "Valve setting gamma2"),
-                ("k_c", m.sensor, "Level sensor gain (V/cm)"),
-                ("g", m.gravity, "Gravity (cm/s2)"),
+                (
+                    "A1".into(),
+                    m.area[0],
+                    "Cross-section of tank 1 (cm2)".into(),
+                ),
+                (
+                    "A2".into(),
+                    m.area[1],
+                    "Cross-section of tank 2 (cm2)".into(),
+                ),
+                (
+                    "A3".into(),
+                    m.area[2],
+                    "Cross-section of tank 3 (cm2)".into(),
+                ),
+                (
+                    "A4".into(),
+                    m.area[3],
+                    "Cross-section of tank 4 (cm2)".into(),
+                ),
+                ("a1".into(), m.outlet[0], "Outlet of tank 1 (cm2)".into()),
+                ("a2".into(), m.outlet[1], "Outlet of tank 2 (cm2)".into()),
+                ("a3".into(), m.outlet[2], "Outlet of tank 3 (cm2)".into()),
+                ("a4".into(), m.outlet[3], "Outlet of tank 4 (cm2)".into()),
+                ("k1".into(), m.pump[0], "Pump 1 gain (cm3/(V s))".into()),
+                ("k2".into(), m.pump[1], "Pump 2 gain (cm3/(V s))".into()),
+                ("gamma1".into(), m.valve[0], "Valve setting gamma1".into()),
+                ("gamma2".into(), m.valve[1], "Valve setting gamma2".into()),
+                ("k_c".into(), m.sensor, "Level sensor gain (V/cm)".into()),
+                ("g".into(), m.gravity, "Gravity (cm/s2)".into()),
             ],
         }
     }
@@ -129,6 +192,7 @@ impl Builtin {
         let v = values;
         Ok(match self {
             Self::TestProblemC => Self::TestProblemC,
+            Self::Expression(m) => Self::Expression(Box::new(m.with_parameters(v))),
             Self::Cstr(_) => Self::Cstr(Cstr {
                 damkohler: v[0],
                 alpha: v[1],

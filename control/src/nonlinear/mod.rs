@@ -9,6 +9,7 @@
 
 pub mod builtin;
 pub mod dob;
+pub mod expression;
 pub mod integrate;
 pub mod lie;
 pub mod maadc;

@@ -6,7 +6,7 @@
 //!
 //! ```toml
 //! kind = "dob-states"            # §7.3 / §10.2: DOB with measured states
-//! model = "cstr"                 # test-problem-c, cstr, fermenter, quadruple-tank
+//! model = "cstr"                 # test-problem-c, cstr, fermenter, quadruple-tank, or "expression"
 //! name = "CstrStateDob"
 //! tau = 0.02                     # filter time constant
 //! [parameters]                   # optional: the model's nominal parameters
@@ -15,6 +15,11 @@
 //! upper = [0.9, 2.0]
 //! ```
 //!
+//! With `model = "expression"` an `[expression]` table gives the model as text: `states`,
+//! `inputs`, `outputs`, `parameters = [["name", value], …]`, `f` (one per state), `g` (per
+//! input, one per state), `h` (one per output) and `initial`
+//! ([`quell_control::nonlinear::expression`]); the derivatives are the same automatic ones.
+//!
 //! The FMU's inputs are the plant inputs `<input>` (u), the measured outputs `<output>` and
 //! the measured states `<state>`; its outputs the estimates `d_hat_<input>`. The filters
 //! start at rest on the inputs present at the first communication point (matched initial
@@ -22,6 +27,7 @@
 
 use quell_control::nonlinear::builtin::Builtin;
 use quell_control::nonlinear::dob::{ObserverDob, StateDob};
+use quell_control::nonlinear::expression::ExpressionSpec;
 use quell_control::nonlinear::integrate::Tolerance;
 use quell_control::nonlinear::lie::{
     check_characteristic_matrix, check_minimum_phase, relative_degrees, zero_dynamics_eigenvalues,
@@ -84,6 +90,10 @@ pub struct NonlinearControllerSpec {
     /// Nominal parameter values that differ from the thesis's.
     #[serde(default)]
     pub parameters: BTreeMap<String, f64>,
+    /// With `model = "expression"`: the model as expressions (states, inputs, outputs,
+    /// parameters, f, g, h, initial).
+    #[serde(default)]
+    pub expression: Option<ExpressionSpec>,
     /// The operating point (default: the model's initial state).
     #[serde(default)]
     pub operating_point: Option<Vec<f64>>,
@@ -104,7 +114,7 @@ impl NonlinearControllerSpec {
 
     /// The model with the spec's parameters.
     pub fn builtin(&self) -> Result<Builtin, String> {
-        let model = Builtin::named(&self.model)?;
+        let model = Builtin::from_spec(&self.model, self.expression.as_ref())?;
         let known = model.parameters();
         for name in self.parameters.keys() {
             if !known.iter().any(|(n, _, _)| n == name) {
@@ -113,7 +123,7 @@ impl NonlinearControllerSpec {
         }
         let values: Vec<f64> = known
             .iter()
-            .map(|(n, v, _)| self.parameters.get(*n).copied().unwrap_or(*v))
+            .map(|(n, v, _)| self.parameters.get(n).copied().unwrap_or(*v))
             .collect();
         model.with_parameters(&values)
     }
@@ -483,7 +493,10 @@ impl Model for NonlinearSpecController {
         let r = spec.relative_degrees()?;
         let runtime = match spec.kind {
             NonlinearKind::DobStates => Runtime::StateDob(
-                Box::new(StateDob::new(model, r, values.real(vr::TAU)).map_err(|e| e.to_string())?),
+                Box::new(
+                    StateDob::new(model.clone(), r, values.real(vr::TAU))
+                        .map_err(|e| e.to_string())?,
+                ),
                 false,
             ),
             NonlinearKind::DobObserver => {
@@ -495,7 +508,7 @@ impl Model for NonlinearSpecController {
                     ..Tolerance::default()
                 };
                 Runtime::Observer(
-                    ObserverDob::new(model, r[0], values.real(vr::TAU), &z0, tol)
+                    ObserverDob::new(model.clone(), r[0], values.real(vr::TAU), &z0, tol)
                         .map_err(|e| e.to_string())?,
                 )
             }
@@ -514,7 +527,8 @@ impl Model for NonlinearSpecController {
                     ..Tolerance::default()
                 };
                 Runtime::Maadc(
-                    NonlinearMaadc::new(model, design, &x0, tol).map_err(|e| e.to_string())?,
+                    NonlinearMaadc::new(model.clone(), design, &x0, tol)
+                        .map_err(|e| e.to_string())?,
                 )
             }
         };
