@@ -120,3 +120,44 @@ fn an_observer_initial_mismatch_decays_with_the_zero_dynamics() {
         "{early} {late}"
     );
 }
+
+#[test]
+fn chen_observer_gain_solves_the_lyapunov_equation_and_tracks_its_tuned_frequency() {
+    use nalgebra::Matrix2;
+    use quell_control::nonlinear::chen::{lyapunov_gain, ChenObserver};
+    let p = [[0.1, -0.12], [-0.12, 0.2]];
+    let (bk, q) = lyapunov_gain(p, 2.4).unwrap();
+    let m = Matrix2::new(-bk[0], 2.4, -2.4 - bk[1], 0.0);
+    let pm = Matrix2::new(p[0][0], p[0][1], p[1][0], p[1][1]);
+    let s = m.transpose() * pm + pm * m;
+    assert!((s + Matrix2::identity() * q).norm() < 1e-12, "{s}");
+    assert!(
+        (bk[0] - 15.428571428571).abs() < 1e-9 && (bk[1] - 8.057142857142).abs() < 1e-9,
+        "{bk:?}"
+    );
+    for e in m.complex_eigenvalues().iter() {
+        assert!(e.re < -1.0, "{e}");
+    }
+    // On the CSTR with d = 0.5 sin(2.4 t) from rest, the estimate converges to d itself.
+    let model = Builtin::named("cstr").unwrap();
+    let mut x = model.initial_state();
+    let mut chen = ChenObserver::new(model.clone(), 2.4, p, &x).unwrap();
+    let (h, mut s, mut late) = (1e-3, 0.0, 0.0f64);
+    for k in 0..20_000 {
+        let t = k as f64 * h;
+        let d = 0.5 * (2.4 * t).sin();
+        if t > 15.0 {
+            late = late.max((chen.estimate(&x) - d).abs());
+        }
+        chen.step(h, &x, 0.0);
+        s = integrate(
+            |x| model.derivative(x, &[d]),
+            &mut x,
+            h,
+            s,
+            &Tolerance::default(),
+        )
+        .unwrap();
+    }
+    assert!(late < 5e-3, "late error {late}");
+}

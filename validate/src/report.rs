@@ -180,7 +180,13 @@ pub fn section(
                 } else {
                     format!("{} × ", c.claim.factor)
                 },
-                c.claim.larger.as_deref().unwrap_or("bound"),
+                match (&c.claim.larger, &c.claim.larger_metric, c.claim.below) {
+                    (_, _, Some(_)) => "bound".to_string(),
+                    (case, Some(m), None) =>
+                        format!("{} ({m})", case.as_deref().unwrap_or(&c.claim.smaller)),
+                    (Some(case), None, None) => case.clone(),
+                    (None, None, None) => String::new(),
+                },
                 c.values.1,
                 match (c.holds, c.claim.holds) {
                     (true, true) => "yes".to_string(),

@@ -110,6 +110,10 @@ pub struct Claim {
     /// Case expected to have the larger value (or give `below`).
     #[serde(default)]
     pub larger: Option<String>,
+    /// The metric of the larger side, if not `metric` (to compare two observers recorded in
+    /// the same case; with no `larger` case the `smaller` case is used).
+    #[serde(default)]
+    pub larger_metric: Option<String>,
     /// A bound the smaller case's value must stay under, instead of another case (for
     /// statements like "the estimation error is negligible"; the scenario says why the bound).
     #[serde(default)]
@@ -373,19 +377,21 @@ impl Scenario {
             }
         }
         for claim in &self.claims {
-            let Some((metric, kind)) = split_metric(&claim.metric) else {
-                return Err(self.invalid(format!(
-                    "claim \"{}\": metric must be <metric>.<kind>",
-                    claim.text
-                )));
-            };
-            if !self.metrics.iter().any(|m| m.name == metric) || !METRIC_NAMES.contains(&kind) {
-                return Err(self.invalid(format!(
-                    "claim \"{}\": unknown metric {} (kinds: {})",
-                    claim.text,
-                    claim.metric,
-                    METRIC_NAMES.join(", ")
-                )));
+            for name in std::iter::once(&claim.metric).chain(claim.larger_metric.as_ref()) {
+                let Some((metric, kind)) = split_metric(name) else {
+                    return Err(self.invalid(format!(
+                        "claim \"{}\": metric must be <metric>.<kind>",
+                        claim.text
+                    )));
+                };
+                if !self.metrics.iter().any(|m| m.name == metric) || !METRIC_NAMES.contains(&kind) {
+                    return Err(self.invalid(format!(
+                        "claim \"{}\": unknown metric {} (kinds: {})",
+                        claim.text,
+                        name,
+                        METRIC_NAMES.join(", ")
+                    )));
+                }
             }
             if !claim.holds && claim.note.is_none() {
                 return Err(self.invalid(format!(
@@ -399,9 +405,15 @@ impl Scenario {
                     claim.text, claim.factor
                 )));
             }
-            if claim.larger.is_some() == claim.below.is_some() {
+            if claim.below.is_some() && (claim.larger.is_some() || claim.larger_metric.is_some()) {
                 return Err(self.invalid(format!(
-                    "claim \"{}\": give either larger (a case) or below (a bound)",
+                    "claim \"{}\": below excludes larger and larger_metric",
+                    claim.text
+                )));
+            }
+            if claim.larger.is_none() && claim.below.is_none() && claim.larger_metric.is_none() {
+                return Err(self.invalid(format!(
+                    "claim \"{}\": give larger (a case), larger_metric (another metric) or below (a bound)",
                     claim.text
                 )));
             }
@@ -589,19 +601,21 @@ impl Scenario {
         self.claims
             .iter()
             .filter_map(|claim| {
-                let (metric, kind) = split_metric(&claim.metric)?;
-                let get = |case: &str| {
+                let get = |case: &str, metric: &str| {
+                    let (metric, kind) = split_metric(metric)?;
                     results
                         .iter()
                         .find(|r| r.name == case)
                         .and_then(|r| r.metrics.get(metric))
                         .and_then(|m| m.get(kind))
                 };
-                let a = get(&claim.smaller)?;
-                let b = match (&claim.larger, claim.below) {
-                    (Some(case), _) => get(case)?,
-                    (None, Some(bound)) => bound,
-                    (None, None) => return None,
+                let a = get(&claim.smaller, &claim.metric)?;
+                let b = match (&claim.larger, &claim.larger_metric, claim.below) {
+                    (_, _, Some(bound)) => bound,
+                    (case, metric, None) => get(
+                        case.as_deref().unwrap_or(&claim.smaller),
+                        metric.as_deref().unwrap_or(&claim.metric),
+                    )?,
                 };
                 Some(ClaimResult {
                     claim: claim.clone(),

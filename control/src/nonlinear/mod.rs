@@ -8,6 +8,7 @@
 //! [`lie`]. The thesis's models are in [`models`].
 
 pub mod builtin;
+pub mod chen;
 pub mod dob;
 pub mod expression;
 pub mod integrate;

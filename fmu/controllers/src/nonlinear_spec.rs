@@ -26,6 +26,7 @@
 //! conditions).
 
 use quell_control::nonlinear::builtin::Builtin;
+use quell_control::nonlinear::chen::{lyapunov_gain, ChenObserver};
 use quell_control::nonlinear::dob::{ObserverDob, StateDob};
 use quell_control::nonlinear::expression::ExpressionSpec;
 use quell_control::nonlinear::integrate::Tolerance;
@@ -48,6 +49,9 @@ pub enum NonlinearKind {
     /// The DOB with an embedded state observer (§8.2): inputs u and y only, the states are
     /// estimated. SISO.
     DobObserver,
+    /// The comparison observer of [Chen2004] (harmonic disturbance model, measured states),
+    /// as §7.4.2.4 configures it; see [`quell_control::nonlinear::chen`]. SISO.
+    ChenDob,
     /// Nonlinear IMC with the observer DOB of §8.2 (MAADC, Fig. 9.2.1); `dob_enabled =
     /// false` runs the nonlinear IMC alone (§9.3). SISO.
     Maadc,
@@ -82,8 +86,15 @@ pub struct NonlinearControllerSpec {
     /// Thesis section.
     #[serde(default)]
     pub thesis: String,
-    /// DOB filter time constant.
+    /// DOB filter time constant (every kind but chen-dob).
+    #[serde(default)]
     pub tau: f64,
+    /// chen-dob: the tuned frequency ω of the harmonic disturbance model (rad/s).
+    #[serde(default)]
+    pub omega: Option<f64>,
+    /// chen-dob: the Lyapunov matrix P of [Chen2004]'s condition.
+    #[serde(default)]
+    pub lyapunov: Option<[[f64; 2]; 2]>,
     /// IMC filter time constant (maadc only).
     #[serde(default)]
     pub lambda: Option<f64>,
@@ -164,7 +175,15 @@ impl SpecFile for NonlinearControllerSpec {
         if self.name.trim().is_empty() {
             return Err("name is empty".into());
         }
-        if !(self.tau.is_finite() && self.tau > 0.0) {
+        if self.kind == NonlinearKind::ChenDob {
+            let (Some(omega), Some(p)) = (self.omega, self.lyapunov) else {
+                return Err(
+                    "chen-dob needs omega (the tuned frequency) and lyapunov (the 2×2 P matrix)"
+                        .into(),
+                );
+            };
+            lyapunov_gain(p, omega).map_err(|e| e.to_string())?;
+        } else if !(self.tau.is_finite() && self.tau > 0.0) {
             return Err(format!(
                 "tau = {} must be a finite positive time constant",
                 self.tau
@@ -180,7 +199,10 @@ impl SpecFile for NonlinearControllerSpec {
             (_, Some(_)) => return Err("lambda applies to kind maadc only".into()),
             (_, None) => {}
         }
-        if matches!(self.kind, NonlinearKind::Maadc | NonlinearKind::DobObserver) {
+        if matches!(
+            self.kind,
+            NonlinearKind::Maadc | NonlinearKind::DobObserver | NonlinearKind::ChenDob
+        ) {
             let model = self.builtin()?;
             if model.inputs().len() != 1 || model.outputs().len() != 1 {
                 return Err(format!(
@@ -226,7 +248,7 @@ fn variables(spec: &NonlinearControllerSpec) -> Vec<Variable> {
     match spec.kind {
         NonlinearKind::Maadc => return maadc_variables(spec, &model),
         NonlinearKind::DobObserver => return observer_variables(spec, &model),
-        NonlinearKind::DobStates => {}
+        NonlinearKind::DobStates | NonlinearKind::ChenDob => {}
     }
     let mut v = Vec::new();
     let mut deps = Vec::new();
@@ -268,11 +290,13 @@ fn variables(spec: &NonlinearControllerSpec) -> Vec<Variable> {
             .depends_on(&refs),
         );
     }
-    v.push(
-        Variable::real_parameter("tau", vr::TAU, spec.tau, "Filter time constant of the DOB")
-            .unit("s")
-            .min(1e-9),
-    );
+    if spec.kind == NonlinearKind::DobStates {
+        v.push(
+            Variable::real_parameter("tau", vr::TAU, spec.tau, "Filter time constant of the DOB")
+                .unit("s")
+                .min(1e-9),
+        );
+    }
     for (p, (name, value, description)) in model.parameters().into_iter().enumerate() {
         v.push(Variable::real_parameter(
             name,
@@ -415,6 +439,8 @@ fn observer_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Va
 enum Runtime {
     /// §7.3 / §10.2, with whether the filters were put at rest on the first step's signals.
     StateDob(Box<StateDob<Builtin>>, bool),
+    /// [Chen2004], with whether the measured state has been seen.
+    Chen(ChenObserver<Builtin>),
     /// §8.2: the observer DOB.
     Observer(ObserverDob<Builtin>),
     /// §9: nonlinear IMC or MAADC.
@@ -450,6 +476,11 @@ impl Model for NonlinearSpecController {
                 "Nonlinear DOB with measured states",
                 "D&#770; = C(x)<sup>-1</sup>(Q s<sup>r</sup> y &minus; Q L<sub>f</sub><sup>r</sup>h(x)) &minus; Q u, \
                  Q = 1/(&tau; s + 1)<sup>r</sup>; the filters act on the inputs held over each step and are advanced exactly",
+            ),
+            NonlinearKind::ChenDob => (
+                "The [Chen2004] disturbance observer",
+                "harmonic disturbance model at the tuned frequency &omega;, gain from the Lyapunov equation for the given P, \
+                 measured states; the observer starts at z = 0",
             ),
             NonlinearKind::DobObserver => (
                 "Nonlinear DOB with an embedded state observer",
@@ -499,6 +530,21 @@ impl Model for NonlinearSpecController {
                 ),
                 false,
             ),
+            NonlinearKind::ChenDob => {
+                let x0 = spec
+                    .operating_point
+                    .clone()
+                    .unwrap_or_else(|| model.initial_state());
+                Runtime::Chen(
+                    ChenObserver::new(
+                        model.clone(),
+                        spec.omega.unwrap_or(1.0),
+                        spec.lyapunov.unwrap_or([[1.0, 0.0], [0.0, 1.0]]),
+                        &x0,
+                    )
+                    .map_err(|e| e.to_string())?,
+                )
+            }
             NonlinearKind::DobObserver => {
                 let z0: Vec<f64> = (0..model.states().len() as u32)
                     .map(|k| values.real(vr::INITIAL + k))
@@ -562,6 +608,10 @@ impl Model for NonlinearSpecController {
                     values.set_real(vr::ESTIMATE + j as u32, *d);
                 }
             }
+            Runtime::Chen(c) => {
+                let (_, x, _) = self.signals(values);
+                values.set_real(vr::ESTIMATE, c.estimate(&x));
+            }
             Runtime::Observer(o) => {
                 values.set_real(
                     vr::ESTIMATE,
@@ -583,7 +633,7 @@ impl Model for NonlinearSpecController {
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<(), String> {
         let signals = match self.runtime {
-            Runtime::StateDob(..) => Some(self.signals(values)),
+            Runtime::StateDob(..) | Runtime::Chen(_) => Some(self.signals(values)),
             Runtime::Maadc(_) | Runtime::Observer(_) => None,
         };
         match &mut self.runtime {
@@ -599,6 +649,11 @@ impl Model for NonlinearSpecController {
                     *started = true;
                 }
                 dob.step(t, h, &y, &x, &u);
+                Ok(())
+            }
+            Runtime::Chen(c) => {
+                let (_, x, u) = signals.expect("read above");
+                c.step(h, &x, u[0]);
                 Ok(())
             }
             Runtime::Observer(o) => o
