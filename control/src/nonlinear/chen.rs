@@ -43,7 +43,7 @@ pub fn lyapunov_gain(p: [[f64; 2]; 2], omega: f64) -> Result<([f64; 2], f64), De
         });
     }
     let q = -2.0 * p12 * omega;
-    if !(q > 0.0) {
+    if q.is_nan() || q <= 0.0 {
         return Err(DesignError::Degenerate {
             element: "P".into(),
             why: "with this P and ω no gain gives a negative definite Lyapunov derivative (needs p12·ω < 0)",
