@@ -99,6 +99,28 @@ impl Trace {
     pub fn time(&self) -> Vec<f64> {
         self.rows.iter().map(|r| r[0]).collect()
     }
+
+    /// The trace with a column `name` = `a` − `b` appended (unchanged if either is missing).
+    pub fn with_difference(&self, name: &str, a: &str, b: &str) -> Trace {
+        let (Some(i), Some(j)) = (
+            self.columns.iter().position(|c| c == a),
+            self.columns.iter().position(|c| c == b),
+        ) else {
+            return self.clone();
+        };
+        let mut columns = self.columns.clone();
+        columns.push(name.to_string());
+        let rows = self
+            .rows
+            .iter()
+            .map(|r| {
+                let mut row = r.clone();
+                row.push(r[i] - r[j]);
+                row
+            })
+            .collect();
+        Trace { columns, rows }
+    }
 }
 
 /// When the recorded values are read.

@@ -63,19 +63,29 @@ pub fn run_all(scenario_dir: &Path, fmu_dir: &Path, out: &Path) -> Result<Summar
         let mut plots = Vec::new();
         for spec in scenario.plot_specs() {
             let file = format!("{}/{}.svg", scenario.name, spec.name);
-            let chosen: Vec<CaseResult> = results
+            let mut chosen: Vec<CaseResult> = results
                 .iter()
                 .filter(|r| spec.cases.is_empty() || spec.cases.contains(&r.name))
                 .cloned()
                 .collect();
-            report::plot(
-                &out.join(&file),
-                &spec.title,
-                &spec.signal,
-                spec.reference.as_deref(),
-                &chosen,
-            )
-            .map_err(|e| ScenarioError::Invalid(scenario.name.clone(), format!("plot: {e}")))?;
+            let (signal, reference) = match (spec.error, spec.reference.as_deref()) {
+                (true, Some(reference)) => {
+                    let name = format!("{} − {reference}", spec.signal);
+                    for r in &mut chosen {
+                        r.trace = r.trace.with_difference(&name, &spec.signal, reference);
+                    }
+                    (name, None)
+                }
+                (true, None) => {
+                    return Err(ScenarioError::Invalid(
+                        scenario.name.clone(),
+                        format!("plot {}: error = true needs a reference", spec.name),
+                    ))
+                }
+                (false, reference) => (spec.signal.clone(), reference),
+            };
+            report::plot(&out.join(&file), &spec.title, &signal, reference, &chosen)
+                .map_err(|e| ScenarioError::Invalid(scenario.name.clone(), format!("plot: {e}")))?;
             plots.push((spec.title, file));
         }
         let claims = scenario.judge(&results);

@@ -45,6 +45,10 @@ pub struct PlotSpec {
     /// Cases drawn (default: all).
     #[serde(default)]
     pub cases: Vec<String>,
+    /// Draw the error signal − reference of each case instead (the thesis's "observation
+    /// error" panels); needs `reference`.
+    #[serde(default)]
+    pub error: bool,
 }
 
 /// A frequency sweep: each listed case rerun with a sine of each frequency on one input,
@@ -514,6 +518,7 @@ impl Scenario {
                 signal: m.signal.clone(),
                 reference: Some(m.reference.clone()),
                 cases: Vec::new(),
+                error: false,
             })
             .collect()
     }
