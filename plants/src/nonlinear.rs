@@ -70,22 +70,7 @@ impl NonlinearPlantSpec {
 
     /// The model with the spec's nominal parameters.
     pub fn builtin(&self) -> Result<Builtin, String> {
-        let model = Builtin::from_spec(&self.model, self.expression.as_ref())?;
-        let known = model.parameters();
-        for name in self.parameters.keys() {
-            if !known.iter().any(|(n, _, _)| n == name) {
-                return Err(format!(
-                    "model {} has no parameter \"{name}\" (it has {:?})",
-                    self.model,
-                    known.iter().map(|p| p.0.as_str()).collect::<Vec<_>>()
-                ));
-            }
-        }
-        let values: Vec<f64> = known
-            .iter()
-            .map(|(n, v, _)| self.parameters.get(n).copied().unwrap_or(*v))
-            .collect();
-        model.with_parameters(&values)
+        Builtin::from_spec_with(&self.model, self.expression.as_ref(), &self.parameters)
     }
 
     /// The initial state.

@@ -68,6 +68,30 @@ impl Builtin {
         }
     }
 
+    /// As [`Builtin::from_spec`], with nominal parameter values `overrides` by name (a spec's
+    /// `[parameters]` table); an unknown name is an error listing the model's parameters.
+    pub fn from_spec_with(
+        name: &str,
+        expression: Option<&ExpressionSpec>,
+        overrides: &std::collections::BTreeMap<String, f64>,
+    ) -> Result<Self, String> {
+        let model = Self::from_spec(name, expression)?;
+        let known = model.parameters();
+        for key in overrides.keys() {
+            if !known.iter().any(|(n, _, _)| n == key) {
+                return Err(format!(
+                    "model {name} has no parameter \"{key}\" (it has {:?})",
+                    known.iter().map(|p| p.0.as_str()).collect::<Vec<_>>()
+                ));
+            }
+        }
+        let values: Vec<f64> = known
+            .iter()
+            .map(|(n, v, _)| overrides.get(n).copied().unwrap_or(*v))
+            .collect();
+        model.with_parameters(&values)
+    }
+
     /// The thesis's initial state: the equilibrium at zero input where the thesis starts from
     /// one. For the CSTR the thesis prints (0.625, 0.48), which is not an equilibrium (there
     /// ẋ1 = −0.026); the equilibrium at u = 0 near it, (0.61321, 0.47170), is used.
