@@ -164,14 +164,10 @@ impl SpecFile for MimoPlantSpec {
             );
         }
         Simulation::new(self, &self.matrix(|_, _| None)?)?;
-        let mut names: Vec<String> = Vec::new();
-        for v in variable_names(self) {
-            if names.contains(&v) {
-                return Err(format!(
-                    "the name \"{v}\" is used twice; rename an input or output"
-                ));
-            }
-            names.push(v);
+        if let Some(v) = quell_fmu::first_duplicate(variable_names(self)) {
+            return Err(format!(
+                "the name \"{v}\" is used twice; rename an input or output"
+            ));
         }
         Ok(())
     }

@@ -97,12 +97,9 @@ impl SpecFile for NonlinearPlantSpec {
             return Err("name is empty".into());
         }
         self.initial_state()?;
-        let mut names: Vec<String> = Vec::new();
-        for v in variables(self) {
-            if names.contains(&v.name) {
-                return Err(format!("the name \"{}\" is used twice", v.name));
-            }
-            names.push(v.name);
+        if let Some(name) = quell_fmu::first_duplicate(variables(self).into_iter().map(|v| v.name))
+        {
+            return Err(format!("the name \"{name}\" is used twice"));
         }
         Ok(())
     }

@@ -203,12 +203,9 @@ impl SpecFile for NonlinearControllerSpec {
             }
         }
         self.relative_degrees()?;
-        let mut names: Vec<String> = Vec::new();
-        for v in variables(self) {
-            if names.contains(&v.name) {
-                return Err(format!("the name \"{}\" is used twice", v.name));
-            }
-            names.push(v.name);
+        if let Some(name) = quell_fmu::first_duplicate(variables(self).into_iter().map(|v| v.name))
+        {
+            return Err(format!("the name \"{name}\" is used twice"));
         }
         Ok(())
     }
@@ -286,15 +283,53 @@ fn variables(spec: &NonlinearControllerSpec) -> Vec<Variable> {
                 .min(1e-9),
         );
     }
-    for (p, (name, value, description)) in model.parameters().into_iter().enumerate() {
-        v.push(Variable::real_parameter(
-            name,
-            vr::PARAMETER + p as u32,
-            value,
-            description,
-        ));
-    }
+    v.extend(parameter_variables(&model, ""));
     v
+}
+
+/// The model's parameters as FMU parameters, descriptions prefixed by `prefix`.
+fn parameter_variables(model: &Builtin, prefix: &str) -> Vec<Variable> {
+    model
+        .parameters()
+        .into_iter()
+        .enumerate()
+        .map(|(p, (name, value, description))| {
+            Variable::real_parameter(
+                name,
+                vr::PARAMETER + p as u32,
+                value,
+                format!("{prefix}{description}"),
+            )
+        })
+        .collect()
+}
+
+/// `<tag>_<state>` parameters for the initial state of the controller's model copies, at the
+/// spec's operating point (default: the model's initial state); `{}` in `description` is the
+/// state name.
+fn initial_state_variables(
+    spec: &NonlinearControllerSpec,
+    model: &Builtin,
+    tag: &str,
+    description: &str,
+) -> Vec<Variable> {
+    let x0 = spec
+        .operating_point
+        .clone()
+        .unwrap_or_else(|| model.initial_state());
+    model
+        .states()
+        .iter()
+        .enumerate()
+        .map(|(k, x)| {
+            Variable::real_parameter(
+                format!("{tag}_{x}"),
+                vr::INITIAL + k as u32,
+                x0[k],
+                description.replace("{}", x),
+            )
+        })
+        .collect()
 }
 
 fn maadc_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Variable> {
@@ -344,26 +379,13 @@ fn maadc_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Varia
         )
         .min(1e-15),
     ];
-    for (p, (name, value, description)) in model.parameters().into_iter().enumerate() {
-        v.push(Variable::real_parameter(
-            name,
-            vr::PARAMETER + p as u32,
-            value,
-            format!("Model: {description}"),
-        ));
-    }
-    let x0 = spec
-        .operating_point
-        .clone()
-        .unwrap_or_else(|| model.initial_state());
-    for (k, x) in model.states().iter().enumerate() {
-        v.push(Variable::real_parameter(
-            format!("x0_{x}"),
-            vr::INITIAL + k as u32,
-            x0[k],
-            format!("Initial state {x} of the controller's models"),
-        ));
-    }
+    v.extend(parameter_variables(model, "Model: "));
+    v.extend(initial_state_variables(
+        spec,
+        model,
+        "x0",
+        "Initial state {} of the controller's models",
+    ));
     v
 }
 
@@ -400,26 +422,13 @@ fn observer_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Va
             .depends_on(&[]),
         );
     }
-    for (p, (name, value, description)) in model.parameters().into_iter().enumerate() {
-        v.push(Variable::real_parameter(
-            name,
-            vr::PARAMETER + p as u32,
-            value,
-            format!("Model: {description}"),
-        ));
-    }
-    let z0 = spec
-        .operating_point
-        .clone()
-        .unwrap_or_else(|| model.initial_state());
-    for (k, x) in model.states().iter().enumerate() {
-        v.push(Variable::real_parameter(
-            format!("z0_{x}"),
-            vr::INITIAL + k as u32,
-            z0[k],
-            format!("Initial observer state {x}"),
-        ));
-    }
+    v.extend(parameter_variables(model, "Model: "));
+    v.extend(initial_state_variables(
+        spec,
+        model,
+        "z0",
+        "Initial observer state {}",
+    ));
     v
 }
 

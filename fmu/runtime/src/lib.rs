@@ -18,6 +18,6 @@ pub mod package;
 pub mod status;
 pub mod values;
 
-pub use model::{Config, Kind, Model, ModelInfo, SpecFile, Variable};
+pub use model::{first_duplicate, Config, Kind, Model, ModelInfo, SpecFile, Variable};
 pub use status::Status;
 pub use values::Values;

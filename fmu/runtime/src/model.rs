@@ -56,6 +56,19 @@ impl<T: SpecFile> Config for T {
     }
 }
 
+/// The first name that occurs twice in `names`, if any (the spec checks' guard against two
+/// variables of one FMU with the same name).
+pub fn first_duplicate(names: impl IntoIterator<Item = String>) -> Option<String> {
+    let mut seen: Vec<String> = Vec::new();
+    for name in names {
+        if seen.contains(&name) {
+            return Some(name);
+        }
+        seen.push(name);
+    }
+    None
+}
+
 /// Static facts about a model.
 #[derive(Debug, Clone)]
 pub struct ModelInfo {
