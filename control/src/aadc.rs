@@ -150,6 +150,11 @@ impl FopdtMaadc {
     }
 
     /// The general SISO controller it runs.
+    pub fn siso(&self) -> &SisoMaadc {
+        &self.controller
+    }
+
+    /// The general SISO controller it runs, to modify.
     pub fn controller(&mut self) -> &mut SisoMaadc {
         &mut self.controller
     }

@@ -128,6 +128,53 @@ impl HeldSystem {
         }
     }
 
+    /// The continuous-time form for reference solutions: the network with `extra` external
+    /// inputs of no effect appended after its own (signals that only its lines carry), the
+    /// current state, and the lines with `sources[l][c]` feeding channel c of line l (each
+    /// line's values before the start are its current initial values).
+    pub fn continuous(
+        &self,
+        extra: usize,
+        sources: Vec<Vec<crate::continuous::Source>>,
+    ) -> (StateSpace, Vec<f64>, Vec<crate::continuous::Line>) {
+        let s = &self.system;
+        let (n, p, e) = (s.states(), s.outputs(), self.external);
+        let channels = s.inputs() - e;
+        let widen = |m: &DMatrix<f64>, rows: usize| {
+            let mut out = DMatrix::zeros(rows, e + extra + channels);
+            out.view_mut((0, 0), (rows, e))
+                .copy_from(&m.view((0, 0), (rows, e)));
+            out.view_mut((0, e + extra), (rows, channels))
+                .copy_from(&m.view((0, e), (rows, channels)));
+            out
+        };
+        let system = StateSpace {
+            a: s.a.clone(),
+            b: widen(&s.b, n),
+            c: s.c.clone(),
+            d: widen(&s.d, p),
+        };
+        let lines = self
+            .lines
+            .iter()
+            .zip(sources)
+            .map(|(line, sources)| crate::continuous::Line {
+                delay: line.delay(),
+                sources,
+                initial: line.initial().to_vec(),
+            })
+            .collect();
+        (system, self.x.clone(), lines)
+    }
+
+    /// The lines' dead times and, per channel, the index of the recorded vector it keeps.
+    pub fn line_layout(&self) -> Vec<(f64, Vec<usize>)> {
+        self.lines
+            .iter()
+            .map(|l| (l.delay(), l.source_indices()))
+            .collect()
+    }
+
     /// The combined system.
     pub fn system(&self) -> &StateSpace {
         &self.system

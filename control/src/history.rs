@@ -70,6 +70,21 @@ impl DelayLine {
         Ok(line)
     }
 
+    /// The channels' values before the first record.
+    pub fn initial(&self) -> &[f64] {
+        &self.initial
+    }
+
+    /// For each channel, its index in the vectors given to `record` (identity when the line
+    /// keeps every entry).
+    pub fn source_indices(&self) -> Vec<usize> {
+        if self.sources.is_empty() {
+            (0..self.channels).collect()
+        } else {
+            self.sources.clone()
+        }
+    }
+
     /// Length of the vectors [`DelayLine::record`] and [`DelayLine::reset_to`] take.
     pub fn width(&self) -> usize {
         self.width

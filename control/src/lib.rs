@@ -12,6 +12,7 @@
 
 pub mod aadc;
 pub mod analysis;
+pub mod continuous;
 pub mod decoupling;
 pub mod direct_nxn;
 pub mod error;

@@ -585,6 +585,38 @@ impl MimoImc {
         }
     }
 
+    /// The controller in continuous time, from its current state: inputs [r; y], outputs the
+    /// network's blocks [u; e; u_c; v; D̂; ŷ] of n each (those the design has); the dead
+    /// times carry their signals exactly, without substeps, as the unlimited controller
+    /// records them.
+    pub fn continuous(&self) -> Result<crate::continuous::LtiBlock, DesignError> {
+        use crate::continuous::{LtiBlock, Source as From};
+        let n = self.n;
+        let sources = self
+            .groups
+            .iter()
+            .map(|g| {
+                let k = match g {
+                    Source::ControllerOutput => OUT_UC,
+                    Source::PlantInput => OUT_U,
+                    Source::Error => OUT_E,
+                    Source::Residual => OUT_V,
+                    Source::ModelOutput => OUT_YM,
+                };
+                (0..n).map(|i| From::Output(k * n + i)).collect()
+            })
+            .collect();
+        let (system, x0, lines) = self.system.continuous(0, sources);
+        LtiBlock::plain(system, x0, lines)
+    }
+
+    /// Network output index of block `block` (0 u, 1 e, 2 u_c, 3 v, 4 D̂, 5 ŷ), entry `i`,
+    /// if the design has it.
+    pub fn output_index(&self, block: usize, i: usize) -> Option<usize> {
+        let k = block * self.n + i;
+        (k < self.system.outputs_len()).then_some(k)
+    }
+
     /// Advances from `t` to `t + h` with `r` and `y` held and nothing limited.
     pub fn step(&mut self, t: f64, h: f64, r: &[f64], y: &[f64]) {
         self.advance(t, h, r, y, &[], &[], None);

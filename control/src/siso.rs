@@ -239,6 +239,17 @@ impl SisoMaadc {
         self.system.is_finite()
     }
 
+    /// The controller in continuous time, from its current state: inputs [r, y], outputs
+    /// [u_c, D̂, u]; the dead-time line carries u_c (to the internal model) and u (to the DOB)
+    /// as the unlimited controller records them.
+    pub fn continuous(&self) -> Result<crate::continuous::LtiBlock, DesignError> {
+        use crate::continuous::{LtiBlock, Source};
+        let (system, x0, lines) = self
+            .system
+            .continuous(0, vec![vec![Source::Output(0), Source::Output(2)]]);
+        LtiBlock::plain(system, x0, lines)
+    }
+
     /// Applies a retuned design of the same structure (λ, τ, the DOB switch) keeping the state.
     pub fn retune(&mut self, design: SisoMaadcDesign) -> Result<(), DesignError> {
         let same_structure = design.model == self.design.model

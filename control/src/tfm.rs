@@ -165,6 +165,20 @@ impl MimoSimulation {
     pub fn is_finite(&self) -> bool {
         self.system.is_finite()
     }
+
+    /// The matrix in continuous time, from its current state: inputs u, outputs y; each
+    /// dead time carries the inputs that pass through it.
+    pub fn continuous(&self) -> Result<crate::continuous::LtiBlock, DesignError> {
+        use crate::continuous::{LtiBlock, Source};
+        let sources = self
+            .system
+            .line_layout()
+            .into_iter()
+            .map(|(_, kept)| kept.into_iter().map(Source::Input).collect())
+            .collect();
+        let (system, x0, lines) = self.system.continuous(0, sources);
+        LtiBlock::plain(system, x0, lines)
+    }
 }
 
 impl Persist for MimoSimulation {

@@ -271,6 +271,22 @@ impl VSimulation {
     pub fn is_finite(&self) -> bool {
         self.system.is_finite()
     }
+
+    /// The loop in continuous time, from its current state: inputs u, outputs y; the dead
+    /// times carry u or y (the coupling paths) exactly, without substeps.
+    pub fn continuous(&self) -> Result<crate::continuous::LtiBlock, DesignError> {
+        use crate::continuous::{LtiBlock, Source};
+        let sources = self
+            .groups
+            .iter()
+            .map(|g| match g {
+                VSource::Input => (0..self.n).map(Source::Input).collect(),
+                VSource::Output => (0..self.n).map(Source::Output).collect(),
+            })
+            .collect();
+        let (system, x0, lines) = self.system.continuous(0, sources);
+        LtiBlock::plain(system, x0, lines)
+    }
 }
 
 impl Persist for VSimulation {

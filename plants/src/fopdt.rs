@@ -98,6 +98,25 @@ impl Fopdt {
     pub fn is_finite(&self) -> bool {
         self.system.is_finite()
     }
+
+    /// The plant in continuous time, from its current state: inputs [u, d1, d2, n], outputs
+    /// [y, y_measured, y_process]; the dead time carries u + d1.
+    pub fn continuous(&self) -> Result<quell_control::continuous::LtiBlock, DesignError> {
+        use nalgebra::DMatrix;
+        use quell_control::continuous::{LtiBlock, Source};
+        let (system, x0, lines) = self.system.continuous(1, vec![vec![Source::Input(0)]]);
+        let p_in = DMatrix::from_row_slice(1, 4, &[1.0, 1.0, 0.0, 0.0]);
+        let p_out = DMatrix::from_row_slice(
+            3,
+            5,
+            &[
+                1.0, 0.0, 0.0, 1.0, 0.0, //
+                1.0, 0.0, 0.0, 1.0, 1.0, //
+                1.0, 0.0, 0.0, 0.0, 0.0,
+            ],
+        );
+        LtiBlock::new(system, x0, p_in, p_out, lines)
+    }
 }
 
 impl Persist for Fopdt {
@@ -138,6 +157,17 @@ pub mod vr {
 #[derive(Debug, Clone)]
 pub struct FopdtPlantFmu {
     plant: Fopdt,
+}
+
+impl FopdtPlantFmu {
+    /// The plant in continuous time with its ports labelled by value reference.
+    pub fn continuous(&self) -> Result<quell_control::continuous::Labeled, String> {
+        Ok(quell_control::continuous::Labeled {
+            block: self.plant.continuous().map_err(|e| e.to_string())?,
+            inputs: vec![vr::U, vr::D1, vr::D2, vr::N],
+            outputs: vec![vr::Y, vr::Y_MEASURED, vr::Y_PROCESS],
+        })
+    }
 }
 
 impl Model for FopdtPlantFmu {

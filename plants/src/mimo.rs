@@ -242,6 +242,52 @@ impl MimoSpecPlant {
     }
 }
 
+impl MimoSpecPlant {
+    /// The plant in continuous time with its ports labelled by value reference: inputs
+    /// [u; d_u; d_y; n], outputs [y_process; y; y_measured].
+    pub fn continuous(&self) -> Result<quell_control::continuous::Labeled, String> {
+        use nalgebra::DMatrix;
+        let (m, p) = (self.inputs, self.outputs);
+        let block = match &self.simulation {
+            Simulation::P(s) => s.continuous(),
+            Simulation::V(s) => s.continuous(),
+        }
+        .map_err(|e| e.to_string())?;
+        let width = 2 * m + 2 * p;
+        let mut p_in = DMatrix::zeros(m, width);
+        for j in 0..m {
+            p_in[(j, j)] = 1.0;
+            p_in[(j, m + j)] = 1.0;
+        }
+        // Columns: [z (p); u, d_u, d_y, n].
+        let mut p_out = DMatrix::zeros(3 * p, p + width);
+        for i in 0..p {
+            p_out[(i, i)] = 1.0;
+            p_out[(p + i, i)] = 1.0;
+            p_out[(p + i, p + 2 * m + i)] = 1.0;
+            p_out[(2 * p + i, i)] = 1.0;
+            p_out[(2 * p + i, p + 2 * m + i)] = 1.0;
+            p_out[(2 * p + i, p + 2 * m + p + i)] = 1.0;
+        }
+        let inputs = (0..m as u32)
+            .map(|j| vr::INPUT + j)
+            .chain((0..m as u32).map(|j| vr::PROCESS_DISTURBANCE + j))
+            .chain((0..p as u32).map(|i| vr::OUTPUT_DISTURBANCE + i))
+            .chain((0..p as u32).map(|i| vr::NOISE + i))
+            .collect();
+        let outputs = (0..p as u32)
+            .map(|i| vr::PROCESS + i)
+            .chain((0..p as u32).map(|i| vr::OUTPUT + i))
+            .chain((0..p as u32).map(|i| vr::MEASURED + i))
+            .collect();
+        Ok(quell_control::continuous::Labeled {
+            block: block.remapped(p_in, p_out).map_err(|e| e.to_string())?,
+            inputs,
+            outputs,
+        })
+    }
+}
+
 impl Model for MimoSpecPlant {
     type Config = MimoPlantSpec;
 

@@ -50,6 +50,47 @@ pub struct SisoSpecPlant {
     direct: bool,
 }
 
+impl SisoSpecPlant {
+    /// The plant in continuous time with its ports labelled by value reference: inputs
+    /// [u, d1, d2, n], outputs [y, y_measured, y_process].
+    pub fn continuous(&self) -> Result<quell_control::continuous::Labeled, String> {
+        use nalgebra::DMatrix;
+        use quell_control::continuous::{LtiBlock, Source};
+        let (system, x0, lines, p_in) = if self.direct {
+            let (s, x, l) = self.system.continuous(0, vec![]);
+            (
+                s,
+                x,
+                l,
+                DMatrix::from_row_slice(2, 4, &[1.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0]),
+            )
+        } else {
+            let (s, x, l) = self.system.continuous(1, vec![vec![Source::Input(1)]]);
+            (
+                s,
+                x,
+                l,
+                DMatrix::from_row_slice(2, 4, &[0.0, 0.0, 1.0, 0.0, 1.0, 1.0, 0.0, 0.0]),
+            )
+        };
+        // Columns: [process, disturbance; u, d1, d2, n].
+        let p_out = DMatrix::from_row_slice(
+            3,
+            6,
+            &[
+                1.0, 1.0, 0.0, 0.0, 0.0, 0.0, //
+                1.0, 1.0, 0.0, 0.0, 0.0, 1.0, //
+                1.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            ],
+        );
+        Ok(quell_control::continuous::Labeled {
+            block: LtiBlock::new(system, x0, p_in, p_out, lines).map_err(|e| e.to_string())?,
+            inputs: vec![vr::U, vr::D1, vr::D2, vr::N],
+            outputs: vec![vr::Y, vr::Y_MEASURED, vr::Y_PROCESS],
+        })
+    }
+}
+
 impl Model for SisoSpecPlant {
     type Config = SisoPlantSpec;
 

@@ -150,6 +150,7 @@ fn steady_state_reaches_the_setpoint_independently_of_the_step() {
             signals: BTreeMap::from([("plant.d2".to_string(), Signal::Constant { value: 0.0 })]),
             connections: Vec::new(),
             order: None,
+            step: None,
             thesis: BTreeMap::new(),
         };
         let settled: Vec<(f64, f64)> = [0.004, 0.002]

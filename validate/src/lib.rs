@@ -4,11 +4,13 @@
 #![deny(unsafe_code)]
 #![warn(missing_docs)]
 
+pub mod accuracy;
 pub mod csv;
 pub mod gershgorin;
 pub mod import;
 pub mod master;
 pub mod metrics;
+pub mod reference;
 pub mod report;
 pub mod run;
 pub mod scenario;

@@ -1036,8 +1036,10 @@ impl<'m, 'a> Run<'m, 'a> {
         }
     }
 
-    /// Sets every signal input at `t` (with slopes for ramped inputs if `ramp`).
+    /// Sets every signal input at `t` (with slopes over the step for ramped inputs if
+    /// `ramp`).
     fn set_signals(&mut self, t: f64, ramp: bool) -> Result<(), MasterError> {
+        let h = self.e.step;
         for k in 0..self.signals.len() {
             let (i, ramps) = self.signals[k];
             let (port, signal, _) = &self.m.signals[i];
@@ -1051,7 +1053,8 @@ impl<'m, 'a> Run<'m, 'a> {
             };
             self.check(port.fmu, t, r)?;
             if ramp && ramps {
-                let r = inst.set_real_input_derivatives(&[port.vr], &[1], &[signal.slope(t)]);
+                let r =
+                    inst.set_real_input_derivatives(&[port.vr], &[1], &[signal.step_slope(t, h)]);
                 self.check(port.fmu, t, r)?;
             }
         }

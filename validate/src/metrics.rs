@@ -14,7 +14,8 @@ pub struct Metrics {
     pub iae: f64,
     /// ∫e² dt.
     pub ise: f64,
-    /// sqrt(mean(e²)) over the samples.
+    /// sqrt(∫e² dt / window length): the time mean, so that it does not depend on where
+    /// the samples fall (a communication grid or an adaptive integrator's points).
     pub rmse: f64,
     /// max |e|.
     pub max_abs: f64,
@@ -62,6 +63,8 @@ pub struct Accumulator {
     to: f64,
     band: Option<f64>,
     previous: Option<(f64, f64)>,
+    /// Time of the first sample in the window.
+    first: f64,
     count: usize,
     iae: f64,
     ise: f64,
@@ -90,6 +93,7 @@ impl Accumulator {
             to,
             band,
             previous: None,
+            first: 0.0,
             count: 0,
             iae: 0.0,
             ise: 0.0,
@@ -134,6 +138,9 @@ impl Accumulator {
                 self.ise += 0.5 * dt * (ep * ep + e * e);
             }
         }
+        if self.count == 0 {
+            self.first = t;
+        }
         self.previous = Some((t, e));
         self.count += 1;
         self.sum_sq += e * e;
@@ -162,6 +169,15 @@ impl Accumulator {
         }
     }
 
+    fn rmse(&self) -> f64 {
+        let length = self.previous.map_or(0.0, |(t, _)| t) - self.first;
+        if length > 0.0 {
+            (self.ise / length).sqrt()
+        } else {
+            (self.sum_sq / self.count as f64).sqrt()
+        }
+    }
+
     /// The metrics, or None with fewer than two samples in the window.
     pub fn finish(&self) -> Option<Metrics> {
         if self.count < 2 {
@@ -181,7 +197,7 @@ impl Accumulator {
         Some(Metrics {
             iae: self.iae,
             ise: self.ise,
-            rmse: (self.sum_sq / self.count as f64).sqrt(),
+            rmse: self.rmse(),
             max_abs: self.max_abs,
             overshoot: self.overshoot,
             steady_state: self.previous.map_or(0.0, |(_, e)| e),
@@ -220,8 +236,30 @@ mod tests {
         assert!((m.ise - 1.0 / 3.0).abs() < 1e-4);
         assert!((m.max_abs - 1.0).abs() < 1e-12);
         assert_eq!(m.overshoot, 0.0, "the signal never passes the reference");
-        let mean_sq: f64 = time.iter().map(|t| t * t).sum::<f64>() / time.len() as f64;
-        assert!((m.rmse - mean_sq.sqrt()).abs() < 1e-12);
+        assert!(
+            (m.rmse - m.ise.sqrt()).abs() < 1e-12,
+            "the window is 1 s long"
+        );
+        // The time mean does not depend on where the samples fall: the same error sampled
+        // densely on [0, 0.1] and sparsely after.
+        let uneven: Vec<f64> = (0..=100)
+            .map(|i| i as f64 * 1e-3)
+            .chain((11..=100).map(|i| i as f64 * 0.01))
+            .collect();
+        let m2 = metrics(
+            &uneven,
+            &uneven.iter().map(|t| 1.0 - t).collect::<Vec<_>>(),
+            &vec![1.0; uneven.len()],
+            0.0,
+            1.0,
+        )
+        .unwrap();
+        assert!(
+            (m2.rmse - (1.0f64 / 3.0).sqrt()).abs() < 1e-4,
+            "{}",
+            m2.rmse
+        );
+        assert!((m.rmse - (1.0f64 / 3.0).sqrt()).abs() < 1e-4);
         assert!((m.steady_state - 1.0).abs() < 1e-12);
         assert!(metrics(&time, &signal, &reference, 2.0, 3.0).is_none());
         let above: Vec<f64> = time.iter().map(|t| 1.0 + 0.2 * t).collect();

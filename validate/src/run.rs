@@ -41,6 +41,13 @@ pub struct Summary {
     pub claims_unexpected: Vec<String>,
     /// Per scenario: name, cases, CPU seconds of its tasks.
     pub timings: Vec<(String, usize, f64)>,
+    /// Metric values compared with a reference, and how many of them agree to 0.1 %.
+    pub accuracy: (usize, usize),
+    /// The metrics that do not agree to 0.1 % at the default step ("scenario case metric.kind:
+    /// difference").
+    pub inaccurate: Vec<String>,
+    /// The accuracy tables as CSV rows (results/accuracy.csv).
+    pub accuracy_csv: Vec<String>,
     /// The report file.
     pub report: PathBuf,
 }
@@ -77,6 +84,9 @@ pub struct RunConfig {
     pub jobs: Option<usize>,
     /// Use a non-empty folder that no run wrote (emptying it).
     pub force: bool,
+    /// Also run each case at h/2 (h/4 for one case per scenario) and compute the
+    /// continuous-time references of the cases in claims (the accuracy tables).
+    pub accuracy: bool,
 }
 
 /// Why the suite could not run.
@@ -165,14 +175,47 @@ enum Task {
         case: usize,
         omega: usize,
     },
+    /// Case `case` at the step divided by `divisor` (2 or 4), for its step error and order.
+    Refined {
+        scenario: usize,
+        case: usize,
+        divisor: u32,
+    },
+    /// The continuous-time reference of case `case`.
+    Reference { scenario: usize, case: usize },
 }
 
 impl Task {
     fn scenario(&self) -> usize {
         match self {
-            Task::Case { scenario, .. } | Task::Sweep { scenario, .. } => *scenario,
+            Task::Case { scenario, .. }
+            | Task::Sweep { scenario, .. }
+            | Task::Refined { scenario, .. }
+            | Task::Reference { scenario, .. } => *scenario,
         }
     }
+}
+
+/// What a task produced.
+enum Produced {
+    /// A case run (sweep points included).
+    Run(CaseResult),
+    /// The metrics of a refined run.
+    Metrics(crate::accuracy::CaseMetrics),
+    /// A reference, or why there is none.
+    Reference(Result<crate::accuracy::CaseMetrics, String>),
+}
+
+/// The cases whose values a claim compares.
+fn claimed(s: &Scenario) -> Vec<usize> {
+    (0..s.cases.len())
+        .filter(|&ci| {
+            let name = &s.cases[ci].name;
+            s.claims
+                .iter()
+                .any(|c| &c.smaller == name || c.larger.as_ref() == Some(name))
+        })
+        .collect()
 }
 
 /// Imports every FMU the scenarios name, each distinct file once.
@@ -247,6 +290,33 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
                 }
             }
         }
+        if config.accuracy && !s.metrics.is_empty() {
+            for ci in 0..s.cases.len() {
+                tasks.push(Task::Refined {
+                    scenario: si,
+                    case: ci,
+                    divisor: 2,
+                });
+            }
+            let claims = claimed(s);
+            if let Some(first) = claims
+                .first()
+                .copied()
+                .or((!s.cases.is_empty()).then_some(0))
+            {
+                tasks.push(Task::Refined {
+                    scenario: si,
+                    case: first,
+                    divisor: 4,
+                });
+            }
+            for ci in claims {
+                tasks.push(Task::Reference {
+                    scenario: si,
+                    case: ci,
+                });
+            }
+        }
     }
     let per_scenario: Vec<usize> = (0..scenarios.len())
         .map(|si| tasks.iter().filter(|t| t.scenario() == si).count())
@@ -254,7 +324,7 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
     let done: Vec<AtomicUsize> = (0..scenarios.len()).map(|_| AtomicUsize::new(0)).collect();
     let seconds: Vec<Mutex<f64>> = (0..scenarios.len()).map(|_| Mutex::new(0.0)).collect();
     progress.start(tasks.len());
-    let run_task = |task: &Task| -> Result<CaseResult, ScenarioError> {
+    let run_task = |task: &Task| -> Result<Produced, ScenarioError> {
         let started = Instant::now();
         let si = task.scenario();
         let s = &scenarios[si];
@@ -271,7 +341,19 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
                         ..RunOptions::default()
                     },
                 )
+                .map(Produced::Run)
             }
+            Task::Refined { case, divisor, .. } => s
+                .run_case(
+                    &s.cases[*case],
+                    &fmus[si],
+                    &RunOptions::at(s.case_step(Some(&s.cases[*case])) / f64::from(*divisor)),
+                )
+                .map(|r| Produced::Metrics(r.metrics)),
+            Task::Reference { case, .. } => Ok(Produced::Reference(
+                crate::reference::reference_metrics(s, &s.cases[*case], &fmus[si])
+                    .map_err(|e| e.to_string()),
+            )),
             Task::Sweep {
                 sweep, case, omega, ..
             } => {
@@ -286,6 +368,7 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
                         ..RunOptions::default()
                     },
                 )
+                .map(Produced::Run)
             }
         };
         *seconds[si].lock().expect("not poisoned") += started.elapsed().as_secs_f64();
@@ -300,14 +383,18 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
         .num_threads(config.jobs.unwrap_or(0))
         .build()
         .map_err(|e| RunError::Output(format!("cannot start the worker threads: {e}")))?;
-    let results: Vec<Result<CaseResult, ScenarioError>> =
+    let results: Vec<Result<Produced, ScenarioError>> =
         pool.install(|| tasks.par_iter().map(run_task).collect());
     let mut results = results.into_iter();
     let mut summary = Summary::default();
     let mut text = String::from("# Quell validation report\n\nEvery thesis case study co-simulated by the Quell harness with the packaged FMUs. Tables give the metrics of each case; claims are the thesis's statements checked on our numbers.\n\n");
     for (si, s) in scenarios.iter().enumerate() {
+        let run = |p: Produced| match p {
+            Produced::Run(r) => r,
+            _ => unreachable!("tasks and results are in the same order"),
+        };
         let cases: Vec<CaseResult> = (0..s.cases.len())
-            .map(|_| results.next().expect("one result per task"))
+            .map(|_| results.next().expect("one result per task").map(run))
             .collect::<Result<_, _>>()?;
         let mut sweeps = Vec::new();
         for w in &s.sweeps {
@@ -315,7 +402,7 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
             for name in &w.cases {
                 let mut values = Vec::new();
                 for omega in &w.omegas {
-                    let r = results.next().expect("one result per task")?;
+                    let r = run(results.next().expect("one result per task")?);
                     values.push((*omega, s.sweep_value(w, &r)));
                 }
                 let label = s.case(name).expect("checked").label.clone();
@@ -326,11 +413,43 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
                 series,
             });
         }
+        let mut accuracy: Vec<crate::accuracy::CaseAccuracy> = cases
+            .iter()
+            .zip(&s.cases)
+            .map(|(r, c)| crate::accuracy::CaseAccuracy {
+                case: r.name.clone(),
+                label: r.label.clone(),
+                step: s.case_step(Some(c)),
+                at_h: r.metrics.clone(),
+                ..Default::default()
+            })
+            .collect();
+        for t in tasks.iter().filter(|t| {
+            t.scenario() == si && matches!(t, Task::Refined { .. } | Task::Reference { .. })
+        }) {
+            let produced = results.next().expect("one result per task")?;
+            match (t, produced) {
+                (
+                    Task::Refined {
+                        case, divisor: 2, ..
+                    },
+                    Produced::Metrics(m),
+                ) => accuracy[*case].half = Some(m),
+                (Task::Refined { case, .. }, Produced::Metrics(m)) => {
+                    accuracy[*case].quarter = Some(m)
+                }
+                (Task::Reference { case, .. }, Produced::Reference(r)) => {
+                    accuracy[*case].reference = Some(r)
+                }
+                _ => unreachable!("tasks and results are in the same order"),
+            }
+        }
         text.push_str(&scenario_report(
             s,
             &fmus[si],
             &cases,
             &sweeps,
+            config.accuracy.then_some(accuracy.as_slice()),
             out,
             &mut summary,
         )?);
@@ -344,6 +463,13 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
     }
     summary.report = out.join("report.md");
     write_atomic(&summary.report, &text).map_err(RunError::Output)?;
+    if config.accuracy {
+        let csv = format!(
+            "scenario,case,metric,kind,step,at_h,at_h_half,step_error,richardson,reference,relative_difference\n{}",
+            summary.accuracy_csv.join("")
+        );
+        write_atomic(&out.join("accuracy.csv"), &csv).map_err(RunError::Output)?;
+    }
     Ok(summary)
 }
 
@@ -353,6 +479,7 @@ fn scenario_report(
     fmus: &BTreeMap<String, Fmu>,
     results: &[CaseResult],
     sweeps: &[crate::scenario::SweepResult],
+    accuracy: Option<&[crate::accuracy::CaseAccuracy]>,
     out: &Path,
     summary: &mut Summary,
 ) -> Result<String, RunError> {
@@ -396,6 +523,33 @@ fn scenario_report(
         }
     }
     let mut text = report::section(scenario, results, &claims, &plots);
+    if let Some(accuracy) = accuracy {
+        let table = crate::accuracy::rows(scenario, accuracy);
+        let flips = crate::accuracy::could_flip(&claims, &table);
+        for r in &table {
+            if let Some(d) = r.relative {
+                summary.accuracy.0 += 1;
+                if d <= crate::accuracy::TARGET {
+                    summary.accuracy.1 += 1;
+                } else {
+                    summary.inaccurate.push(format!(
+                        "{} {} {}.{}: {:.3} %",
+                        scenario.name,
+                        r.case,
+                        r.metric,
+                        r.kind,
+                        100.0 * d
+                    ));
+                }
+            }
+        }
+        summary
+            .accuracy_csv
+            .push(crate::accuracy::csv_rows(scenario, &table));
+        text.push_str(&crate::accuracy::section(
+            scenario, accuracy, &table, &flips,
+        ));
+    }
     for result in sweeps {
         let file = format!("{}/{}.svg", scenario.name, result.sweep.name);
         report::plot_sweep(&out.join(&file), result)

@@ -102,6 +102,10 @@ pub struct Case {
     /// Exchange order override.
     #[serde(default)]
     pub order: Option<Order>,
+    /// Communication step for this case (default: the scenario's), for a case whose
+    /// signals are faster than the others' (its README says why).
+    #[serde(default)]
+    pub step: Option<f64>,
     /// Values the thesis prints for this case, by "metric.kind" (e.g. "tracking.iae").
     #[serde(default)]
     pub thesis: BTreeMap<String, f64>,
@@ -388,7 +392,7 @@ pub struct ClaimResult {
     pub holds: bool,
 }
 
-fn value_of(v: &toml::Value) -> Result<Value, String> {
+pub(crate) fn value_of(v: &toml::Value) -> Result<Value, String> {
     match v {
         toml::Value::Float(x) => Ok(Value::Real(*x)),
         toml::Value::Integer(i) => Ok(Value::Integer(*i)),
@@ -455,6 +459,11 @@ impl Scenario {
         }
         for c in &self.cases {
             safe("case", &c.name)?;
+            if c.step.is_some() {
+                self.experiment(Some(c), &RunOptions::default())
+                    .steps()
+                    .map_err(|e| self.invalid(format!("case {}: {e}", c.name)))?;
+            }
         }
         for p in &self.plots {
             safe("plot", &p.name)?;
@@ -672,12 +681,17 @@ impl Scenario {
         Ok(master)
     }
 
+    /// The communication step of `case` (its own, or the scenario's).
+    pub fn case_step(&self, case: Option<&Case>) -> f64 {
+        case.and_then(|c| c.step).unwrap_or(self.step)
+    }
+
     /// The experiment of `case` with the options' overrides.
     pub fn experiment(&self, case: Option<&Case>, options: &RunOptions) -> Experiment {
         Experiment {
             start: self.start,
             stop: self.stop,
-            step: options.step.unwrap_or(self.step),
+            step: options.step.unwrap_or_else(|| self.case_step(case)),
             order: options
                 .order
                 .or(case.and_then(|c| c.order))

@@ -111,6 +111,9 @@ fn half() -> f64 {
 /// Deepest nesting of sums a signal may have.
 pub const MAX_DEPTH: usize = 16;
 
+/// Most breakpoints [`Signal::breakpoints`] reports.
+pub const MAX_BREAKPOINTS: usize = 100_000;
+
 impl Signal {
     /// Checks the parameters; the error names the problem.
     pub fn check(&self) -> Result<(), String> {
@@ -237,6 +240,114 @@ impl Signal {
         match self {
             Signal::Sum { terms } => 1 + terms.iter().map(Signal::depth).max().unwrap_or(0),
             _ => 1,
+        }
+    }
+
+    /// Appends the times in [start, stop] where the value or the slope jumps (at most
+    /// `MAX_BREAKPOINTS` in all, the earliest first for periodic signals).
+    pub fn breakpoints(&self, start: f64, stop: f64, out: &mut Vec<f64>) {
+        let push = |t: f64, out: &mut Vec<f64>| {
+            if t >= start && t <= stop && out.len() < MAX_BREAKPOINTS {
+                out.push(t);
+            }
+        };
+        let periodic = |first: f64, period: f64, offsets: &[f64], out: &mut Vec<f64>| {
+            if !(period.is_finite() && period > 0.0) {
+                return;
+            }
+            let mut k = ((start - first) / period).floor().max(0.0);
+            while out.len() < MAX_BREAKPOINTS {
+                let base = first + k * period;
+                if base > stop {
+                    break;
+                }
+                for o in offsets {
+                    let t = base + o;
+                    if t >= start && t <= stop && out.len() < MAX_BREAKPOINTS {
+                        out.push(t);
+                    }
+                }
+                k += 1.0;
+            }
+        };
+        match self {
+            Signal::Constant { .. } => {}
+            Signal::Step { time, .. } => push(*time, out),
+            Signal::Pulse {
+                start: s0,
+                width,
+                period,
+                ..
+            } => match period {
+                Some(p) => periodic(*s0, *p, &[0.0, *width], out),
+                None => {
+                    push(*s0, out);
+                    push(s0 + width, out);
+                }
+            },
+            Signal::Square {
+                period,
+                start: s0,
+                duty,
+                ..
+            } => periodic(*s0, *period, &[0.0, duty * period], out),
+            Signal::Sine {
+                start: s0,
+                stop: s1,
+                ..
+            }
+            | Signal::Ramp {
+                start: s0,
+                stop: s1,
+                ..
+            } => {
+                push(*s0, out);
+                if let Some(s1) = s1 {
+                    push(*s1, out);
+                }
+            }
+            Signal::PiecewiseLinear { points } | Signal::PiecewiseConstant { points } => {
+                for p in points {
+                    push(p[0], out);
+                }
+            }
+            Signal::Sum { terms } => {
+                for term in terms {
+                    term.breakpoints(start, stop, out);
+                }
+            }
+        }
+    }
+
+    /// The slope a master ramps the signal with over the step [t, t + h]: the secant
+    /// (value(t + h) − value(t))/h where the signal is smooth over the whole step, so the
+    /// ramp interpolates it at both ends (a sinusoid ten samples a period is then carried
+    /// to O(h²) instead of extrapolated from its derivative at t); the one-sided derivative
+    /// [`Signal::slope`] otherwise.
+    pub fn step_slope(&self, t: f64, h: f64) -> f64 {
+        match self {
+            Signal::Sine { start, stop, .. }
+                if h > 0.0 && t >= *start && stop.is_none_or(|s| t + h <= s) =>
+            {
+                (self.value(t + h) - self.value(t)) / h
+            }
+            Signal::Sum { terms } => terms.iter().map(|s| s.step_slope(t, h)).sum(),
+            _ => self.slope(t),
+        }
+    }
+
+    /// The shortest period of the signal's sinusoids (None without any): what a
+    /// continuous-time reference must resolve.
+    pub fn shortest_period(&self) -> Option<f64> {
+        match self {
+            Signal::Sine { omega, .. } if *omega != 0.0 => {
+                Some(std::f64::consts::TAU / omega.abs())
+            }
+            Signal::Sum { terms } => terms
+                .iter()
+                .filter_map(Signal::shortest_period)
+                .reduce(f64::min),
+            _ => None,
         }
     }
 

@@ -39,6 +39,21 @@ pub struct FopdtImcMdob {
     controller: FopdtMaadc,
 }
 
+impl FopdtImcMdob {
+    /// The controller in continuous time with its ports labelled by value reference.
+    pub fn continuous(&self) -> Result<quell_control::continuous::Labeled, String> {
+        Ok(quell_control::continuous::Labeled {
+            block: self
+                .controller
+                .siso()
+                .continuous()
+                .map_err(|e| e.to_string())?,
+            inputs: vec![vr::R, vr::Y],
+            outputs: vec![vr::U_C, vr::D_HAT, vr::U],
+        })
+    }
+}
+
 fn design(values: &Values) -> FopdtMaadcDesign {
     FopdtMaadcDesign {
         gain: values.real(vr::K),

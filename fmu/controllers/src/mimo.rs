@@ -131,6 +131,44 @@ pub struct MimoSpecController {
 }
 
 impl MimoSpecController {
+    /// The controller in continuous time with its ports labelled by value reference:
+    /// inputs [r; y], outputs u, e and (with a DOB) D̂.
+    pub fn continuous(&self) -> Result<quell_control::continuous::Labeled, String> {
+        use quell_control::continuous::selection;
+        let n = self.n;
+        let block = self.imc.continuous().map_err(|e| e.to_string())?;
+        let width = block.outputs() + block.inputs();
+        let mut keep = Vec::new();
+        let mut outputs = Vec::new();
+        for j in 0..n {
+            keep.push(self.imc.output_index(0, j));
+            outputs.push(vr::OUTPUT + j as u32);
+        }
+        for i in 0..n {
+            keep.push(self.imc.output_index(1, i));
+            outputs.push(vr::ERROR + i as u32);
+        }
+        if self.dob {
+            for j in 0..n {
+                keep.push(self.imc.output_index(4, j));
+                outputs.push(vr::ESTIMATE + j as u32);
+            }
+        }
+        let p_in = nalgebra::DMatrix::identity(2 * n, 2 * n);
+        let block = block
+            .remapped(p_in, selection(&keep, width))
+            .map_err(|e| e.to_string())?;
+        let inputs = (0..n as u32)
+            .map(|i| vr::SETPOINT + i)
+            .chain((0..n as u32).map(|i| vr::MEASUREMENT + i))
+            .collect();
+        Ok(quell_control::continuous::Labeled {
+            block,
+            inputs,
+            outputs,
+        })
+    }
+
     fn read(&mut self, values: &Values) -> bool {
         for i in 0..self.n {
             let i32 = i as u32;

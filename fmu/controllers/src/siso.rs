@@ -76,6 +76,17 @@ pub(crate) fn step_siso(
     }
 }
 
+impl SisoSpecController {
+    /// The controller in continuous time with its ports labelled by value reference.
+    pub fn continuous(&self) -> Result<quell_control::continuous::Labeled, String> {
+        Ok(quell_control::continuous::Labeled {
+            block: self.controller.continuous().map_err(|e| e.to_string())?,
+            inputs: vec![vr::SETPOINT, vr::MEASUREMENT],
+            outputs: vec![vr::U_C, vr::ESTIMATE, vr::OUTPUT],
+        })
+    }
+}
+
 impl Model for SisoSpecController {
     type Config = SisoControllerSpec;
 

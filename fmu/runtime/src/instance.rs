@@ -205,6 +205,12 @@ impl<M: Model> Instance<M> {
         &self.name
     }
 
+    /// The model, once built (after fmi2ExitInitializationMode): for in-process use of the
+    /// same design, e.g. a continuous-time reference.
+    pub fn model(&self) -> Option<&M> {
+        self.sim.model.as_ref()
+    }
+
     /// The resource location URI given to fmi2Instantiate.
     pub fn resource_location(&self) -> &str {
         &self.resource_location

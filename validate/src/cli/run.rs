@@ -32,6 +32,10 @@ pub struct Args {
     /// Empty a non-empty output folder that no earlier run wrote.
     #[arg(long)]
     force: bool,
+    /// Skip the accuracy tables (half- and quarter-step reruns and the continuous-time
+    /// references of the cases claims are checked on).
+    #[arg(long)]
+    no_accuracy: bool,
 }
 
 struct Bar(ProgressBar);
@@ -80,6 +84,7 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
         out: args.out,
         jobs: args.jobs,
         force: args.force,
+        accuracy: !args.no_accuracy,
     };
     let started = std::time::Instant::now();
     let summary = if quiet {

@@ -150,7 +150,12 @@ impl Fmu {
         self.dir.path()
     }
 
-    /// The `resources/` folder as a file URI, as fmi2Instantiate expects.
+    /// The unpacked `resources/` folder.
+    pub fn resource_dir(&self) -> PathBuf {
+        self.dir.path().join("resources")
+    }
+
+    /// The `file:` URI of the unpacked resources folder.
     pub fn resource_uri(&self) -> String {
         file_uri(&self.dir.path().join("resources"))
     }

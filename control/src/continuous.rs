@@ -1,0 +1,1237 @@
+//! Continuous-time reference solutions of whole loops, independent of any co-simulation.
+//!
+//! A loop is a set of [`Block`]s (each a network with dead-time lines, in continuous time)
+//! whose inputs come from other blocks' outputs, from signals or from constants. [`simulate`]
+//! integrates all the blocks' states as one system with the adaptive Dormand-Prince 5(4)
+//! integrator at a tight tolerance; dead times are exact by the method of steps: the
+//! integration advances in intervals no longer than the shortest dead time, so every delayed
+//! value it needs lies in the already computed past, kept as a dense history (cubic
+//! interpolation on samples a fraction of the fastest time constant apart). Integration
+//! intervals end at every discontinuity of the signals and at its echoes through the dead
+//! times, where the history keeps both one-sided values; within an interval everything is
+//! smooth. Nothing here knows about communication steps: the result is the loop's
+//! continuous-time solution to the integrator's tolerance.
+
+use crate::error::DesignError;
+use crate::nonlinear::integrate::{IntegrationError, Integrator, Tolerance};
+use crate::statespace::StateSpace;
+use nalgebra::DMatrix;
+
+/// What enters a dead-time line: one of the block's network inputs or outputs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// Network input `i` (after the block's input map).
+    Input(usize),
+    /// Network output `k`.
+    Output(usize),
+}
+
+/// A dead-time line of a block: its delay, the signals it delays, and their values for all
+/// time before the start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Line {
+    /// Dead time, ≥ 0.
+    pub delay: f64,
+    /// The delayed signals, one per channel.
+    pub sources: Vec<Source>,
+    /// Channel values before the start.
+    pub initial: Vec<f64>,
+}
+
+/// A linear block in continuous time: block inputs u map to network inputs w_e = P_in u; the
+/// network ẋ = A x + B [w_e; c], z = C x + D [w_e; c] takes the delayed channels c of its
+/// lines; block outputs are y = P_out [z; u].
+#[derive(Debug, Clone)]
+pub struct LtiBlock {
+    system: StateSpace,
+    x0: Vec<f64>,
+    p_in: DMatrix<f64>,
+    p_out: DMatrix<f64>,
+    lines: Vec<Line>,
+}
+
+impl LtiBlock {
+    /// A block from a network whose first `P_in.nrows()` inputs are external and whose other
+    /// inputs are the channels of `lines` in order; the state starts at `x0`.
+    pub fn new(
+        system: StateSpace,
+        x0: Vec<f64>,
+        p_in: DMatrix<f64>,
+        p_out: DMatrix<f64>,
+        lines: Vec<Line>,
+    ) -> Result<Self, DesignError> {
+        let channels: usize = lines.iter().map(|l| l.sources.len()).sum();
+        let external = p_in.nrows();
+        let ok = system.inputs() == external + channels
+            && x0.len() == system.states()
+            && p_out.ncols() == system.outputs() + p_in.ncols()
+            && lines.iter().all(|l| {
+                l.delay.is_finite()
+                    && l.delay >= 0.0
+                    && l.initial.len() == l.sources.len()
+                    && l.sources.iter().all(|s| match s {
+                        Source::Input(i) => *i < external,
+                        Source::Output(k) => *k < system.outputs(),
+                    })
+            });
+        if !ok {
+            return Err(DesignError::Degenerate {
+                element: "continuous block".into(),
+                why: "the maps, lines and network do not fit together",
+            });
+        }
+        Ok(Self {
+            system,
+            x0,
+            p_in,
+            p_out,
+            lines,
+        })
+    }
+
+    /// A block whose inputs are the network's external inputs and whose outputs are the
+    /// network's outputs.
+    pub fn plain(system: StateSpace, x0: Vec<f64>, lines: Vec<Line>) -> Result<Self, DesignError> {
+        let channels: usize = lines.iter().map(|l| l.sources.len()).sum();
+        let external = system.inputs() - channels.min(system.inputs());
+        let p = system.outputs();
+        let mut p_out = DMatrix::zeros(p, p + external);
+        for k in 0..p {
+            p_out[(k, k)] = 1.0;
+        }
+        Self::new(
+            system,
+            x0,
+            DMatrix::identity(external, external),
+            p_out,
+            lines,
+        )
+    }
+
+    /// The same network with other input and output maps (a plant FMU's disturbances and
+    /// noise around its model, say).
+    pub fn remapped(self, p_in: DMatrix<f64>, p_out: DMatrix<f64>) -> Result<Self, DesignError> {
+        Self::new(self.system, self.x0, p_in, p_out, self.lines)
+    }
+
+    /// Number of block inputs.
+    pub fn inputs(&self) -> usize {
+        self.p_in.ncols()
+    }
+
+    /// Number of block outputs.
+    pub fn outputs(&self) -> usize {
+        self.p_out.nrows()
+    }
+
+    /// Number of states.
+    pub fn states(&self) -> usize {
+        self.system.states()
+    }
+
+    /// The dead-time lines.
+    pub fn lines(&self) -> &[Line] {
+        &self.lines
+    }
+
+    /// Whether output `k` depends on input `i` at the same instant.
+    pub fn feedthrough(&self, k: usize, i: usize) -> bool {
+        let e = self.p_in.nrows();
+        let p = self.system.outputs();
+        let direct = self.p_out[(k, p + i)] != 0.0;
+        let through = (0..p).any(|z| {
+            self.p_out[(k, z)] != 0.0
+                && (0..e).any(|w| self.system.d[(z, w)] != 0.0 && self.p_in[(w, i)] != 0.0)
+        });
+        direct || through
+    }
+
+    /// The fastest time constant of the network, 1/ρ(A) (infinite without states).
+    pub fn fastest_time_constant(&self) -> f64 {
+        let rho = crate::roots::eigenvalues(&self.system.a)
+            .unwrap_or_default()
+            .iter()
+            .map(|z| z.norm())
+            .fold(0.0, f64::max);
+        if rho > 0.0 {
+            1.0 / rho
+        } else {
+            f64::INFINITY
+        }
+    }
+
+    fn network_inputs(&self, u: &[f64], channels: &[f64], w: &mut [f64]) {
+        let e = self.p_in.nrows();
+        for (r, slot) in w[..e].iter_mut().enumerate() {
+            *slot = (0..u.len()).map(|c| self.p_in[(r, c)] * u[c]).sum();
+        }
+        w[e..].copy_from_slice(channels);
+    }
+
+    /// Outputs y, and the network's outputs z and inputs w (for the lines' sources).
+    fn evaluate(
+        &self,
+        x: &[f64],
+        u: &[f64],
+        channels: &[f64],
+        w: &mut [f64],
+        z: &mut [f64],
+        y: &mut [f64],
+    ) {
+        self.network_inputs(u, channels, w);
+        let s = &self.system;
+        for (k, zk) in z.iter_mut().enumerate() {
+            *zk = (0..x.len()).map(|j| s.c[(k, j)] * x[j]).sum::<f64>()
+                + (0..w.len()).map(|j| s.d[(k, j)] * w[j]).sum::<f64>();
+        }
+        let p = z.len();
+        for (k, yk) in y.iter_mut().enumerate() {
+            *yk = (0..p).map(|j| self.p_out[(k, j)] * z[j]).sum::<f64>()
+                + (0..u.len())
+                    .map(|j| self.p_out[(k, p + j)] * u[j])
+                    .sum::<f64>();
+        }
+    }
+
+    fn derivative(&self, x: &[f64], w: &[f64], dx: &mut [f64]) {
+        let s = &self.system;
+        for (i, d) in dx.iter_mut().enumerate() {
+            *d = (0..x.len()).map(|j| s.a[(i, j)] * x[j]).sum::<f64>()
+                + (0..w.len()).map(|j| s.b[(i, j)] * w[j]).sum::<f64>();
+        }
+    }
+}
+
+/// A block with its caller's labels of its inputs and outputs (an FMU's value references).
+#[derive(Debug, Clone)]
+pub struct Labeled {
+    /// The block.
+    pub block: LtiBlock,
+    /// Label of each block input.
+    pub inputs: Vec<u32>,
+    /// Label of each block output.
+    pub outputs: Vec<u32>,
+}
+
+/// The identity rows of `keep` followed by zero columns: a selection of `of` entries.
+pub fn selection(keep: &[Option<usize>], of: usize) -> DMatrix<f64> {
+    let mut m = DMatrix::zeros(keep.len(), of);
+    for (r, k) in keep.iter().enumerate() {
+        if let Some(k) = k {
+            m[(r, *k)] = 1.0;
+        }
+    }
+    m
+}
+
+/// Where a block input comes from.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Feed {
+    /// Output `output` of block `block`.
+    Block {
+        /// The block.
+        block: usize,
+        /// Its output.
+        output: usize,
+    },
+    /// Signal number `signal` (evaluated by the caller's function).
+    Signal(usize),
+    /// A constant.
+    Constant(f64),
+}
+
+/// A value to record: a block output, or a block input (what feeds it).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Probe {
+    /// Output `output` of block `block`.
+    Output {
+        /// The block.
+        block: usize,
+        /// Its output.
+        output: usize,
+    },
+    /// Input `input` of block `block`.
+    Input {
+        /// The block.
+        block: usize,
+        /// Its input.
+        input: usize,
+    },
+}
+
+/// A loop of blocks and what feeds each block input.
+#[derive(Debug, Clone)]
+pub struct Loop {
+    /// The blocks.
+    pub blocks: Vec<LtiBlock>,
+    /// For each block, the feed of each of its inputs.
+    pub feeds: Vec<Vec<Feed>>,
+}
+
+/// Settings of a reference run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Settings {
+    /// Start time.
+    pub start: f64,
+    /// Stop time.
+    pub stop: f64,
+    /// Integrator tolerance (relative and absolute) and the most internal steps per
+    /// interval.
+    pub tolerance: Tolerance,
+    /// Largest spacing of the recorded history and of the reported samples, for signals
+    /// faster than the loop itself (it is at most a tenth of the loop's fastest time
+    /// constant, 1/2000 of the span and the shortest dead time in any case).
+    pub spacing: Option<f64>,
+}
+
+/// Why a reference run failed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReferenceError {
+    /// The loop is inconsistent (sizes, an algebraic loop).
+    #[error("{0}")]
+    Invalid(String),
+    /// The integration failed.
+    #[error("at t = {t}: {error}")]
+    Integration {
+        /// Where.
+        t: f64,
+        /// Why.
+        error: IntegrationError,
+    },
+}
+
+/// One recorded instant: its time and the probes' values; `left` marks the left limit at a
+/// discontinuity (the next sample has the same time and the value after it).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Time.
+    pub t: f64,
+    /// Whether this is the left limit at a discontinuity.
+    pub left: bool,
+    /// Probe values.
+    pub values: Vec<f64>,
+}
+
+/// An error integral computed along with the run: e = probe `reference` − probe `signal`
+/// over [from, to], its ∫|e| dt and ∫e² dt integrated as extra states under the same error
+/// control (exact to the tolerance, unlike a quadrature over the samples).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Quadrature {
+    /// Probe index of the signal.
+    pub signal: usize,
+    /// Probe index of the reference.
+    pub reference: usize,
+    /// Window start.
+    pub from: f64,
+    /// Window end.
+    pub to: f64,
+}
+
+/// A run's result: the probes' samples and, per [`Quadrature`], [∫|e| dt, ∫e² dt].
+#[derive(Debug, Clone, PartialEq)]
+pub struct Run {
+    /// Samples at every history point and both sides of every discontinuity.
+    pub samples: Vec<Sample>,
+    /// The error integrals, in the order asked.
+    pub integrals: Vec<[f64; 2]>,
+}
+
+/// The history of one line's channels: samples in time order, a repeated time marking a
+/// jump (left value, then right value).
+#[derive(Debug, Clone, Default)]
+struct History {
+    times: Vec<f64>,
+    values: Vec<f64>,
+    channels: usize,
+    initial: Vec<f64>,
+    /// Where the last lookup landed (lookups move forward with time, a little back within
+    /// a step): the next search starts there.
+    cursor: std::cell::Cell<usize>,
+}
+
+impl History {
+    fn push(&mut self, t: f64, v: &[f64]) {
+        self.times.push(t);
+        self.values.extend_from_slice(v);
+    }
+
+    /// The last sample with time ≤ s (the right value at a jump), given times[0] ≤ s.
+    fn index(&self, s: f64) -> usize {
+        let n = self.times.len();
+        let mut j = self.cursor.get().min(n - 1);
+        if self.times[j] > s {
+            let back = j.saturating_sub(8);
+            if self.times[back] <= s {
+                while self.times[j] > s {
+                    j -= 1;
+                }
+            } else {
+                j = self.times.partition_point(|t| *t <= s) - 1;
+            }
+        } else {
+            let ahead = (j + 8).min(n - 1);
+            if self.times[ahead] > s {
+                while j + 1 < n && self.times[j + 1] <= s {
+                    j += 1;
+                }
+            } else {
+                j = self.times.partition_point(|t| *t <= s) - 1;
+            }
+        }
+        self.cursor.set(j);
+        j
+    }
+
+    /// The channels at time `s` (right-continuous at jumps), by cubic interpolation on the
+    /// samples of the smooth piece that holds `s`.
+    fn at(&self, s: f64, out: &mut [f64]) {
+        let n = self.times.len();
+        if n == 0 || s < self.times[0] {
+            out.copy_from_slice(&self.initial);
+            return;
+        }
+        let j = self.index(s);
+        let c = self.channels;
+        if j + 1 == n || self.times[j] == s {
+            out.copy_from_slice(&self.values[j * c..(j + 1) * c]);
+            return;
+        }
+        // The smooth piece around [t_j, t_{j+1}]: samples with strictly increasing times
+        // (a repeated time is a jump); up to four of them, centred on the interval.
+        let mut p0 = j;
+        while p0 > 0 && self.times[p0 - 1] < self.times[p0] && j - p0 < 3 {
+            p0 -= 1;
+        }
+        let mut p1 = j + 1;
+        while p1 + 1 < n && self.times[p1 + 1] > self.times[p1] && p1 - j < 3 {
+            p1 += 1;
+        }
+        let lo = j.saturating_sub(1).max(p0);
+        let hi = (lo + 3).min(p1);
+        let lo = hi.saturating_sub(3).max(p0);
+        let mut weights = [0.0; 4];
+        for (w, a) in weights.iter_mut().zip(lo..=hi) {
+            *w = (lo..=hi)
+                .filter(|b| *b != a)
+                .map(|b| (s - self.times[b]) / (self.times[a] - self.times[b]))
+                .product();
+        }
+        for (ch, o) in out.iter_mut().enumerate() {
+            *o = (lo..=hi)
+                .zip(&weights)
+                .map(|(a, w)| w * self.values[a * c + ch])
+                .sum();
+        }
+    }
+}
+
+/// Evaluation scratch for every block.
+struct Scratch {
+    u: Vec<Vec<f64>>,
+    channels: Vec<Vec<f64>>,
+    w: Vec<Vec<f64>>,
+    z: Vec<Vec<f64>>,
+    y: Vec<Vec<f64>>,
+}
+
+struct Machine<'a> {
+    lp: &'a Loop,
+    order: Vec<usize>,
+    offsets: Vec<usize>,
+    scratch: Scratch,
+}
+
+impl<'a> Machine<'a> {
+    fn new(lp: &'a Loop) -> Result<Self, ReferenceError> {
+        if lp.feeds.len() != lp.blocks.len() {
+            return Err(ReferenceError::Invalid(
+                "one feed list per block is needed".into(),
+            ));
+        }
+        for (b, (block, feeds)) in lp.blocks.iter().zip(&lp.feeds).enumerate() {
+            if feeds.len() != block.inputs() {
+                return Err(ReferenceError::Invalid(format!(
+                    "block {b} has {} inputs and {} feeds",
+                    block.inputs(),
+                    feeds.len()
+                )));
+            }
+            for f in feeds {
+                if let Feed::Block { block: s, output } = f {
+                    if *s >= lp.blocks.len() || *output >= lp.blocks[*s].outputs() {
+                        return Err(ReferenceError::Invalid(format!(
+                            "block {b} is fed by output {output} of block {s}, which does not exist"
+                        )));
+                    }
+                }
+            }
+        }
+        let order = evaluation_order(lp)?;
+        let mut offsets = vec![0];
+        for b in &lp.blocks {
+            offsets.push(offsets.last().unwrap() + b.states());
+        }
+        let scratch = Scratch {
+            u: lp.blocks.iter().map(|b| vec![0.0; b.inputs()]).collect(),
+            channels: lp
+                .blocks
+                .iter()
+                .map(|b| vec![0.0; b.lines().iter().map(|l| l.sources.len()).sum()])
+                .collect(),
+            w: lp
+                .blocks
+                .iter()
+                .map(|b| vec![0.0; b.system.inputs()])
+                .collect(),
+            z: lp
+                .blocks
+                .iter()
+                .map(|b| vec![0.0; b.system.outputs()])
+                .collect(),
+            y: lp.blocks.iter().map(|b| vec![0.0; b.outputs()]).collect(),
+        };
+        Ok(Self {
+            lp,
+            order,
+            offsets,
+            scratch,
+        })
+    }
+
+    /// Every block's inputs and outputs for state `x`, signal values `signals`, every line's
+    /// delayed channels `channels` (blocks and lines in order) and constant feeds scaled by
+    /// `constants` (1 for the loop itself, 0 for its linear part alone).
+    fn evaluate_given(&mut self, x: &[f64], signals: &[f64], channels: &[f64], constants: f64) {
+        let mut at = 0;
+        for mine in &mut self.scratch.channels {
+            let c = mine.len();
+            mine.copy_from_slice(&channels[at..at + c]);
+            at += c;
+        }
+        for &b in &self.order {
+            let block = &self.lp.blocks[b];
+            for (i, f) in self.lp.feeds[b].iter().enumerate() {
+                self.scratch.u[b][i] = match *f {
+                    Feed::Block { block: s, output } => self.scratch.y[s][output],
+                    Feed::Signal(k) => signals[k],
+                    Feed::Constant(v) => v * constants,
+                };
+            }
+            let xs = &x[self.offsets[b]..self.offsets[b + 1]];
+            let Scratch {
+                u,
+                channels,
+                w,
+                z,
+                y,
+            } = &mut self.scratch;
+            block.evaluate(xs, &u[b], &channels[b], &mut w[b], &mut z[b], &mut y[b]);
+        }
+        // Inputs fed by blocks evaluated later (no feedthrough: their outputs did not need
+        // them) are read again now that every output is current.
+        for (b, block) in self.lp.blocks.iter().enumerate() {
+            for (i, f) in self.lp.feeds[b].iter().enumerate() {
+                if let Feed::Block { block: s, output } = *f {
+                    self.scratch.u[b][i] = self.scratch.y[s][output];
+                }
+            }
+            let Scratch { u, channels, w, .. } = &mut self.scratch;
+            block.network_inputs(&u[b], &channels[b], &mut w[b]);
+        }
+    }
+
+    fn derivative(&self, x: &[f64], dx: &mut [f64]) {
+        for (b, block) in self.lp.blocks.iter().enumerate() {
+            let (from, to) = (self.offsets[b], self.offsets[b + 1]);
+            block.derivative(&x[from..to], &self.scratch.w[b], &mut dx[from..to]);
+        }
+    }
+
+    /// What enters every line (blocks and lines in order), after an evaluation.
+    fn entering(&self, out: &mut Vec<f64>) {
+        out.clear();
+        for (b, block) in self.lp.blocks.iter().enumerate() {
+            for line in block.lines() {
+                out.extend(line.sources.iter().map(|s| match s {
+                    Source::Input(i) => self.scratch.w[b][*i],
+                    Source::Output(k) => self.scratch.z[b][*k],
+                }));
+            }
+        }
+    }
+
+    /// The loop as one linear map of v = [x; signals; channels; 1]: the state derivative,
+    /// what enters the lines and the probes (every block is linear, so the map's columns are
+    /// its values on the unit vectors).
+    fn linearize(&mut self, signals: usize, probes: &[Probe]) -> Linear {
+        let n = self.offsets.last().copied().unwrap_or(0);
+        let c: usize = self.scratch.channels.iter().map(Vec::len).sum();
+        let cols = n + signals + c + 1;
+        let mut lines_len = 0;
+        let mut entering = Vec::new();
+        let mut dx = vec![0.0; n];
+        let (mut m_dx, mut m_in, mut m_probe) = (Vec::new(), Vec::new(), Vec::new());
+        for k in 0..cols {
+            let mut v = vec![0.0; cols];
+            v[k] = 1.0;
+            let (x, rest) = v.split_at(n);
+            let (sig, rest) = rest.split_at(signals);
+            let (ch, one) = rest.split_at(c);
+            self.evaluate_given(x, sig, ch, one[0]);
+            self.derivative(x, &mut dx);
+            self.entering(&mut entering);
+            lines_len = entering.len();
+            m_dx.push(dx.clone());
+            m_in.push(entering.clone());
+            m_probe.push(probes.iter().map(|p| self.probe(p)).collect::<Vec<_>>());
+        }
+        let row_major = |columns: &[Vec<f64>], rows: usize| {
+            let mut out = vec![0.0; rows * cols];
+            for (k, col) in columns.iter().enumerate() {
+                for (r, v) in col.iter().enumerate() {
+                    out[r * cols + k] = *v;
+                }
+            }
+            out
+        };
+        let mut linear = Linear {
+            cols,
+            states: n,
+            signals,
+            channels: c,
+            dx: row_major(&m_dx, n),
+            entering: row_major(&m_in, lines_len),
+            lines_len,
+            probes: row_major(&m_probe, probes.len()),
+            probe_count: probes.len(),
+        };
+        linear.eliminate_instant_lines(self.lp);
+        linear
+    }
+
+    fn probe(&self, p: &Probe) -> f64 {
+        match *p {
+            Probe::Output { block, output } => self.scratch.y[block][output],
+            Probe::Input { block, input } => self.scratch.u[block][input],
+        }
+    }
+}
+
+/// The loop as one linear map (see [`Machine::linearize`]), row-major matrices over
+/// v = [x; signals; channels; 1].
+struct Linear {
+    cols: usize,
+    states: usize,
+    signals: usize,
+    channels: usize,
+    dx: Vec<f64>,
+    entering: Vec<f64>,
+    lines_len: usize,
+    probes: Vec<f64>,
+    probe_count: usize,
+}
+
+impl Linear {
+    /// Lines without dead time carry their sources at the same instant: their channels are
+    /// solved from c_Z = E_ZR v_R + E_ZZ c_Z and substituted into every row, so nothing looks
+    /// them up in a history (which would lag by an interval).
+    fn eliminate_instant_lines(&mut self, lp: &Loop) {
+        let base = self.states + self.signals;
+        let mut zero = Vec::new();
+        let mut at = 0;
+        for b in &lp.blocks {
+            for line in b.lines() {
+                let c = line.sources.len();
+                if line.delay == 0.0 {
+                    zero.extend(at..at + c);
+                }
+                at += c;
+            }
+        }
+        if zero.is_empty() {
+            return;
+        }
+        let k = zero.len();
+        let cols = self.cols;
+        // Entering rows and channel columns line up: channel j is entering row j.
+        let e_zz = DMatrix::from_fn(k, k, |r, q| self.entering[zero[r] * cols + base + zero[q]]);
+        let e_zr = DMatrix::from_fn(k, cols, |r, q| {
+            if (base..base + self.channels).contains(&q) && zero.contains(&(q - base)) {
+                0.0
+            } else {
+                self.entering[zero[r] * cols + q]
+            }
+        });
+        let Some(inverse) = (DMatrix::identity(k, k) - e_zz).try_inverse() else {
+            return;
+        };
+        let gain = inverse * e_zr;
+        let substitute = |m: &mut Vec<f64>, rows: usize| {
+            for r in 0..rows {
+                let mz: Vec<f64> = zero.iter().map(|z| m[r * cols + base + z]).collect();
+                for z in &zero {
+                    m[r * cols + base + z] = 0.0;
+                }
+                for q in 0..cols {
+                    let add: f64 = (0..k).map(|zi| mz[zi] * gain[(zi, q)]).sum();
+                    m[r * cols + q] += add;
+                }
+            }
+        };
+        let (n, l, p) = (self.states, self.lines_len, self.probe_count);
+        substitute(&mut self.dx, n);
+        substitute(&mut self.entering, l);
+        substitute(&mut self.probes, p);
+    }
+}
+
+fn product(m: &[f64], cols: usize, v: &[f64], out: &mut [f64]) {
+    for (r, o) in out.iter_mut().enumerate() {
+        *o = m[r * cols..(r + 1) * cols]
+            .iter()
+            .zip(v)
+            .map(|(a, b)| a * b)
+            .sum();
+    }
+}
+
+/// The run's state besides x: the lines' histories and the layout of v.
+struct Runner<'a> {
+    linear: Linear,
+    /// (delay, channels) of every line, in order.
+    lines: Vec<(f64, usize)>,
+    histories: Vec<History>,
+    signal: &'a dyn Fn(usize, f64) -> f64,
+    v: Vec<f64>,
+    quadratures: &'a [Quadrature],
+    probe_values: Vec<f64>,
+}
+
+impl Runner<'_> {
+    /// Fills v for time `t` (signals at `t`, delayed channels at t − θ) and state `x`.
+    fn fill(&mut self, t: f64, x: &[f64]) {
+        let l = &self.linear;
+        self.v[..l.states].copy_from_slice(x);
+        for k in 0..l.signals {
+            self.v[l.states + k] = (self.signal)(k, t);
+        }
+        let mut at = l.states + l.signals;
+        for ((delay, c), h) in self.lines.iter().zip(&self.histories) {
+            h.at(t - delay, &mut self.v[at..at + c]);
+            at += c;
+        }
+        self.v[l.cols - 1] = 1.0;
+    }
+
+    fn derivative(&mut self, t: f64, x: &[f64], dx: &mut [f64]) {
+        let n = self.linear.states;
+        self.fill(t, &x[..n]);
+        product(&self.linear.dx, self.linear.cols, &self.v, &mut dx[..n]);
+        if self.quadratures.is_empty() {
+            return;
+        }
+        product(
+            &self.linear.probes,
+            self.linear.cols,
+            &self.v,
+            &mut self.probe_values,
+        );
+        for (k, q) in self.quadratures.iter().enumerate() {
+            let e = self.probe_values[q.reference] - self.probe_values[q.signal];
+            let inside = t >= q.from && t <= q.to;
+            dx[n + 2 * k] = if inside { e.abs() } else { 0.0 };
+            dx[n + 2 * k + 1] = if inside { e * e } else { 0.0 };
+        }
+    }
+
+    /// Records what enters the lines at `t` and returns the probes (after [`Runner::fill`]).
+    fn record(&mut self, t: f64) -> Vec<f64> {
+        let l = &self.linear;
+        let mut entering = vec![0.0; l.lines_len];
+        product(&l.entering, l.cols, &self.v, &mut entering);
+        let mut at = 0;
+        for ((_, c), h) in self.lines.iter().zip(&mut self.histories) {
+            h.push(t, &entering[at..at + c]);
+            at += c;
+        }
+        let mut probes = vec![0.0; l.probe_count];
+        product(&l.probes, l.cols, &self.v, &mut probes);
+        probes
+    }
+}
+
+/// Blocks in an order where every block comes after those feeding it through direct
+/// feedthrough; an algebraic loop is an error.
+fn evaluation_order(lp: &Loop) -> Result<Vec<usize>, ReferenceError> {
+    let n = lp.blocks.len();
+    // Block b needs block s first when an input of b fed by s reaches an output of b at once.
+    let depends = |b: usize, s: usize| {
+        lp.feeds[b].iter().enumerate().any(|(i, f)| {
+            matches!(f, Feed::Block { block, .. } if *block == s)
+                && (0..lp.blocks[b].outputs()).any(|k| lp.blocks[b].feedthrough(k, i))
+        })
+    };
+    let mut order = Vec::with_capacity(n);
+    let mut placed = vec![false; n];
+    while order.len() < n {
+        let next =
+            (0..n).find(|&b| !placed[b] && (0..n).all(|s| s == b || placed[s] || !depends(b, s)));
+        match next {
+            Some(b) => {
+                placed[b] = true;
+                order.push(b);
+            }
+            None => {
+                return Err(ReferenceError::Invalid(
+                    "the blocks form an algebraic loop (direct feedthrough all around)".into(),
+                ))
+            }
+        }
+    }
+    Ok(order)
+}
+
+/// Most discontinuity times tracked; beyond them (incommensurate dead times in a loop with
+/// feedthrough) the latest echoes are left to the integrator's error control.
+const MAX_DISCONTINUITIES: usize = 50_000;
+
+/// Times where some signal of the loop may jump or kink: the signal breakpoints and the
+/// start, and every echo of them through any sum of dead times (a loop with feedthrough
+/// carries a jump around it forever), earliest first, within (start, stop]; times closer
+/// than 1e-12 of the horizon are one. At most [`MAX_DISCONTINUITIES`], the earliest kept.
+fn discontinuities(lp: &Loop, settings: &Settings, breakpoints: &[f64]) -> Vec<f64> {
+    use std::collections::BTreeMap;
+    let delays: Vec<f64> = {
+        let mut d: Vec<f64> = lp
+            .blocks
+            .iter()
+            .flat_map(|b| b.lines().iter().map(|l| l.delay))
+            .filter(|d| *d > 0.0)
+            .collect();
+        d.sort_by(f64::total_cmp);
+        d.dedup();
+        d
+    };
+    let (start, stop) = (settings.start, settings.stop);
+    let quantum = (stop - start).abs().max(1.0) * 1e-12;
+    let key = |t: f64| ((t - start) / quantum).round() as i64;
+    // Pending times by key; each popped time is final (all dead times are positive) and
+    // sends its echoes further on.
+    let mut pending: BTreeMap<i64, f64> = BTreeMap::new();
+    let mut seen = std::collections::HashSet::new();
+    // The start is a discontinuity too: the lines' values before it need not match the
+    // signals at it, and the mismatch arrives one dead time later.
+    for t in breakpoints.iter().copied().chain([start]) {
+        if t >= start && t <= stop && seen.insert(key(t)) {
+            pending.insert(key(t), t);
+        }
+    }
+    let mut all = Vec::new();
+    while let Some((_, t)) = pending.pop_first() {
+        if t > start {
+            all.push(t);
+        }
+        if all.len() >= MAX_DISCONTINUITIES {
+            break;
+        }
+        for d in &delays {
+            let next = t + d;
+            if next <= stop && seen.len() < 4 * MAX_DISCONTINUITIES && seen.insert(key(next)) {
+                pending.insert(key(next), next);
+            }
+        }
+    }
+    all.dedup_by(|a, b| (*a - *b).abs() <= 2.0 * quantum);
+    all
+}
+
+/// Integrates `lp` from `settings.start` to `settings.stop` and returns the probes' samples:
+/// at every history point (at most the spacing apart) and both one-sided values at every
+/// discontinuity. `signal(k, t)` evaluates signal k; `breakpoints` are the times where a
+/// signal or its slope jumps.
+pub fn simulate(
+    lp: &Loop,
+    signal: &dyn Fn(usize, f64) -> f64,
+    breakpoints: &[f64],
+    probes: &[Probe],
+    settings: &Settings,
+) -> Result<Vec<Sample>, ReferenceError> {
+    simulate_with(lp, signal, breakpoints, probes, &[], settings).map(|r| r.samples)
+}
+
+/// As [`simulate`], also integrating the error integrals `quadratures` (their windows'
+/// ends become interval boundaries).
+pub fn simulate_with(
+    lp: &Loop,
+    signal: &dyn Fn(usize, f64) -> f64,
+    breakpoints: &[f64],
+    probes: &[Probe],
+    quadratures: &[Quadrature],
+    settings: &Settings,
+) -> Result<Run, ReferenceError> {
+    if let Some(q) = quadratures.iter().find(|q| {
+        q.signal >= probes.len()
+            || q.reference >= probes.len()
+            || q.from.partial_cmp(&q.to).is_none_or(|o| o.is_gt())
+    }) {
+        return Err(ReferenceError::Invalid(format!(
+            "quadrature over probes {} and {} on [{}, {}]: expected probes below {} and from <= to",
+            q.signal,
+            q.reference,
+            q.from,
+            q.to,
+            probes.len()
+        )));
+    }
+    if !(settings.start.is_finite() && settings.stop.is_finite() && settings.stop > settings.start)
+    {
+        return Err(ReferenceError::Invalid(format!(
+            "start = {}, stop = {}: expected finite start < stop",
+            settings.start, settings.stop
+        )));
+    }
+    let mut m = Machine::new(lp)?;
+    let span = settings.stop - settings.start;
+    let min_delay = lp
+        .blocks
+        .iter()
+        .flat_map(|b| b.lines().iter().map(|l| l.delay))
+        .filter(|d| *d > 0.0)
+        .fold(f64::INFINITY, f64::min);
+    let fastest = lp
+        .blocks
+        .iter()
+        .map(LtiBlock::fastest_time_constant)
+        .fold(f64::INFINITY, f64::min);
+    let spacing = (0.1 * fastest)
+        .min(span / 2000.0)
+        .min(settings.spacing.unwrap_or(f64::INFINITY))
+        .min(min_delay)
+        .min(span);
+    let jumps = discontinuities(lp, settings, breakpoints);
+    let window_ends: Vec<f64> = quadratures
+        .iter()
+        .flat_map(|q| [q.from, q.to])
+        .filter(|t| *t > settings.start && *t < settings.stop && !jumps.contains(t))
+        .collect();
+    // Window ends are interval ends (the integrand switches there) but not jumps.
+    let mut ends = [jumps.as_slice(), window_ends.as_slice()].concat();
+    ends.sort_by(f64::total_cmp);
+    ends.dedup();
+    let signals = lp
+        .feeds
+        .iter()
+        .flatten()
+        .filter_map(|f| match f {
+            Feed::Signal(k) => Some(k + 1),
+            _ => None,
+        })
+        .max()
+        .unwrap_or(0);
+    let linear = m.linearize(signals, probes);
+    let n = linear.states;
+    let mut x = vec![0.0; n + 2 * quadratures.len()];
+    for (b, block) in lp.blocks.iter().enumerate() {
+        x[m.offsets[b]..m.offsets[b + 1]].copy_from_slice(&block.x0);
+    }
+    let lines: Vec<(f64, usize)> = lp
+        .blocks
+        .iter()
+        .flat_map(|b| b.lines().iter().map(|l| (l.delay, l.sources.len())))
+        .collect();
+    let histories = lp
+        .blocks
+        .iter()
+        .flat_map(|b| {
+            b.lines().iter().map(|l| History {
+                channels: l.sources.len(),
+                initial: l.initial.clone(),
+                ..History::default()
+            })
+        })
+        .collect();
+    let cols = linear.cols;
+    let probe_count = linear.probe_count;
+    debug_assert_eq!(linear.channels, lines.iter().map(|l| l.1).sum::<usize>());
+    let mut r = Runner {
+        linear,
+        lines,
+        histories,
+        signal,
+        v: vec![0.0; cols],
+        quadratures,
+        probe_values: vec![0.0; probe_count],
+    };
+    let mut samples = Vec::new();
+    let mut t = settings.start;
+    r.fill(t, &x[..n]);
+    let values = r.record(t);
+    samples.push(Sample {
+        t,
+        left: false,
+        values,
+    });
+    let mut integrator = Integrator::default();
+    let mut suggestion = 0.0;
+    let mut next_jump = 0;
+    while t < settings.stop {
+        while next_jump < ends.len() && ends[next_jump] <= t {
+            next_jump += 1;
+        }
+        let boundary = ends.get(next_jump).copied().unwrap_or(settings.stop);
+        let end = (t + spacing).min(boundary).min(settings.stop);
+        let end = if boundary - end < 1e-9 * spacing {
+            boundary
+        } else {
+            end
+        };
+        let last = end.next_down();
+        let start = t;
+        let stats = {
+            let runner = &mut r;
+            integrator.advance(
+                |tau, xs, dx| runner.derivative((start + tau).min(last), xs, dx),
+                &mut x,
+                end - t,
+                suggestion,
+                &settings.tolerance,
+            )
+        }
+        .map_err(|error| ReferenceError::Integration { t, error })?;
+        suggestion = stats.last_step;
+        t = end;
+        if ends.get(next_jump).is_some_and(|j| *j == end) && !window_ends.contains(&end) {
+            // The left limit: signals and delayed values just before the jump.
+            r.fill(last, &x[..n]);
+            let values = r.record(t);
+            samples.push(Sample {
+                t,
+                left: true,
+                values,
+            });
+        }
+        r.fill(t, &x[..n]);
+        let values = r.record(t);
+        samples.push(Sample {
+            t,
+            left: false,
+            values,
+        });
+    }
+    let integrals = (0..quadratures.len())
+        .map(|k| [x[n + 2 * k], x[n + 2 * k + 1]])
+        .collect();
+    Ok(Run { samples, integrals })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::tf::TransferFunction;
+
+    fn lag(k: f64, t: f64) -> StateSpace {
+        TransferFunction::new("G", &[k], &[t, 1.0], 0.0)
+            .unwrap()
+            .realize()
+    }
+
+    fn settings(stop: f64) -> Settings {
+        Settings {
+            start: 0.0,
+            stop,
+            tolerance: Tolerance {
+                rtol: 1e-11,
+                atol: 1e-13,
+                max_steps: 1_000_000,
+            },
+            spacing: None,
+        }
+    }
+
+    #[test]
+    fn a_lag_with_dead_time_in_a_loop_matches_the_method_of_steps_by_hand() {
+        // y' = (−y + k e(t − θ))/T with e = r − y, r a unit step at 0: y = 0 on [0, θ] and
+        // y(t) = k (1 − e^{−(t−θ)/T}) on [θ, 2θ] (e = 1 there, since y(t − θ) = 0).
+        let (k, t_c, theta) = (2.0, 3.0, 1.0);
+        let net = lag(k, t_c);
+        // The delay on the input: a line carrying the network's external input.
+        let n = net.states();
+        let mut b = DMatrix::zeros(n, 2);
+        b.column_mut(1).copy_from(&net.b.column(0));
+        let system = StateSpace {
+            b,
+            d: DMatrix::zeros(1, 2),
+            ..net
+        };
+        let block = LtiBlock::new(
+            system,
+            vec![0.0; n],
+            DMatrix::identity(1, 1),
+            DMatrix::from_row_slice(1, 2, &[1.0, 0.0]),
+            vec![Line {
+                delay: theta,
+                sources: vec![Source::Input(0)],
+                initial: vec![0.0],
+            }],
+        )
+        .unwrap();
+        // Error block: e = r − y as a static block with no states.
+        let error = LtiBlock::new(
+            StateSpace {
+                a: DMatrix::zeros(0, 0),
+                b: DMatrix::zeros(0, 2),
+                c: DMatrix::zeros(1, 0),
+                d: DMatrix::from_row_slice(1, 2, &[1.0, -1.0]),
+            },
+            vec![],
+            DMatrix::identity(2, 2),
+            DMatrix::from_row_slice(1, 3, &[1.0, 0.0, 0.0]),
+            vec![],
+        )
+        .unwrap();
+        let lp = Loop {
+            blocks: vec![block, error],
+            feeds: vec![
+                vec![Feed::Block {
+                    block: 1,
+                    output: 0,
+                }],
+                vec![
+                    Feed::Signal(0),
+                    Feed::Block {
+                        block: 0,
+                        output: 0,
+                    },
+                ],
+            ],
+        };
+        let probes = [Probe::Output {
+            block: 0,
+            output: 0,
+        }];
+        let s = simulate(
+            &lp,
+            &|_, t| if t >= 0.0 { 1.0 } else { 0.0 },
+            &[],
+            &probes,
+            &settings(2.0),
+        )
+        .unwrap();
+        for sample in &s {
+            let t = sample.t;
+            let want = if t <= theta {
+                0.0
+            } else {
+                k * (1.0 - (-(t - theta) / t_c).exp())
+            };
+            assert!(
+                (sample.values[0] - want).abs() < 1e-9,
+                "t = {t}: {} vs {want}",
+                sample.values[0]
+            );
+        }
+        // The error integrals along the run, over [0.5, 2θ] with e = 1 − y: ∫|e| and ∫e²
+        // by hand from the closed form (e = 1 on [0.5, θ], 1 − k(1 − e^{−(t−θ)/T}) after).
+        let ones = [probes[0], Probe::Input { block: 1, input: 0 }];
+        let run = simulate_with(
+            &lp,
+            &|_, t| if t >= 0.0 { 1.0 } else { 0.0 },
+            &[],
+            &ones,
+            &[Quadrature {
+                signal: 0,
+                reference: 1,
+                from: 0.5,
+                to: 2.0 * theta,
+            }],
+            &settings(2.5),
+        )
+        .unwrap();
+        let e = |t: f64| 1.0 - k * (1.0 - (-(t - theta) / t_c).exp());
+        // e crosses zero at t* = θ + T ln 2 (k = 2): |e| splits there.
+        let crossing = theta + t_c * 2f64.ln();
+        let fine = |f: &dyn Fn(f64) -> f64, a: f64, b: f64| {
+            let n = 20_000;
+            let h = (b - a) / n as f64;
+            // Simpson's rule on a smooth piece.
+            (0..=n)
+                .map(|i| {
+                    let w = if i == 0 || i == n {
+                        1.0
+                    } else if i % 2 == 1 {
+                        4.0
+                    } else {
+                        2.0
+                    };
+                    w * f(a + i as f64 * h)
+                })
+                .sum::<f64>()
+                * h
+                / 3.0
+        };
+        let (lo, hi) = (theta, 2.0 * theta);
+        let iae = (theta - 0.5)
+            + if crossing < hi {
+                fine(&|t| e(t).abs(), lo, crossing) + fine(&|t| e(t).abs(), crossing, hi)
+            } else {
+                fine(&|t| e(t).abs(), lo, hi)
+            };
+        let ise = (theta - 0.5) + fine(&|t| e(t) * e(t), lo, hi);
+        let [got_iae, got_ise] = run.integrals[0];
+        assert!((got_iae - iae).abs() < 1e-8, "IAE {got_iae} vs {iae}");
+        assert!((got_ise - ise).abs() < 1e-8, "ISE {got_ise} vs {ise}");
+        // On [2θ, 3θ]: y' = (−y + k (1 − y(t − θ)))/T, solved against a fine Euler-free check
+        // (the closed form of the second interval).
+        let s = simulate(&lp, &|_, _| 1.0, &[], &probes, &settings(3.0)).unwrap();
+        let a = 1.0 / t_c;
+        let y2 = |t: f64| {
+            // y(t) = k(1 − e^{−a(t−θ)}) on [θ, 2θ]; on [2θ, 3θ] with σ = t − 2θ:
+            // y = e^{−aσ} y(2θ) + ∫₀^σ e^{−a(σ−v)} a k (1 − k(1 − e^{−a v})) dv.
+            let y_2 = k * (1.0 - (-a * theta).exp());
+            let sigma = t - 2.0 * theta;
+            let e = (-a * sigma).exp();
+            e * y_2 + k * (1.0 - k) * (1.0 - e) + k * k * a * sigma * e
+        };
+        let last = s.last().unwrap();
+        assert!(
+            (last.values[0] - y2(3.0)).abs() < 1e-8,
+            "{} vs {}",
+            last.values[0],
+            y2(3.0)
+        );
+    }
+
+    #[test]
+    fn an_algebraic_loop_is_refused() {
+        let gain = || {
+            LtiBlock::new(
+                StateSpace {
+                    a: DMatrix::zeros(0, 0),
+                    b: DMatrix::zeros(0, 1),
+                    c: DMatrix::zeros(1, 0),
+                    d: DMatrix::from_element(1, 1, 0.5),
+                },
+                vec![],
+                DMatrix::identity(1, 1),
+                DMatrix::from_row_slice(1, 2, &[1.0, 0.0]),
+                vec![],
+            )
+            .unwrap()
+        };
+        let lp = Loop {
+            blocks: vec![gain(), gain()],
+            feeds: vec![
+                vec![Feed::Block {
+                    block: 1,
+                    output: 0,
+                }],
+                vec![Feed::Block {
+                    block: 0,
+                    output: 0,
+                }],
+            ],
+        };
+        let e = simulate(&lp, &|_, _| 0.0, &[], &[], &settings(1.0)).unwrap_err();
+        assert!(e.to_string().contains("algebraic loop"), "{e}");
+    }
+}

@@ -1,0 +1,73 @@
+//! The continuous-time reference (the designs joined as one system, integrated to 1e-10 with
+//! exact dead times) against independent values: an analytic zero of the inverted
+//! decoupler, and the co-simulation's own Richardson limit as the step halves.
+
+use quell_tests::{fmu_dir, root};
+use quell_validate::reference::reference_metrics;
+use quell_validate::scenario::{RunOptions, Scenario};
+
+fn load(name: &str) -> Scenario {
+    Scenario::load(&root().join("validate/scenarios").join(name)).unwrap()
+}
+
+/// Richardson value of a second-order metric from h and h/2.
+fn richardson(at_h: f64, half: f64) -> f64 {
+    half + (half - at_h) / 3.0
+}
+
+#[test]
+fn inverted_decoupling_keeps_xb_still_under_a_dead_time_mismatch_on_the_other_loop() {
+    // u2 = c22 (e2 + c21 u1) with c21 = −G21/G22: X_B = G21 u1 + G22 u2 does not see u1
+    // whatever u1 does, so a mismatch in G11 or G12 (loop 1 only) leaves X_B at zero for a
+    // step on r1. The mismatch echoes jumps around the decoupling loop through every sum of
+    // dead times; missing them made the reference 1.7e-3 off here.
+    let s = load("wood_berry_5_5_2.toml");
+    let fmus = s.import(&fmu_dir()).unwrap();
+    for case in ["inverted_r1_delay_G11", "inverted_r1_delay_G12"] {
+        let c = s.case(case).unwrap();
+        let r = reference_metrics(&s, c, &fmus).unwrap();
+        let xb = r["XB"].iae;
+        assert!(xb < 2e-6, "{case}: X_B IAE {xb:e}, expected 0");
+        let h = s.run_case(c, &fmus, &RunOptions::default()).unwrap();
+        let h2 = s.run_case(c, &fmus, &RunOptions::at(s.step / 2.0)).unwrap();
+        let xd = r["XD"].iae;
+        let limit = richardson(h.metrics["XD"].iae, h2.metrics["XD"].iae);
+        assert!(
+            (limit / xd - 1.0).abs() < 2e-5,
+            "{case}: X_D IAE reference {xd}, co-simulation limit {limit}"
+        );
+    }
+}
+
+#[test]
+fn conical_tank_reference_is_the_limit_of_the_co_simulation_and_meets_the_default_step() {
+    let s = load("conical_tank_4_3.toml");
+    let fmus = s.import(&fmu_dir()).unwrap();
+    for case in ["imc", "aadc", "maadc"] {
+        let c = s.case(case).unwrap();
+        let r = &reference_metrics(&s, c, &fmus).unwrap()["tracking"];
+        let h = &s
+            .run_case(c, &fmus, &RunOptions::default())
+            .unwrap()
+            .metrics["tracking"];
+        let h2 = &s
+            .run_case(c, &fmus, &RunOptions::at(s.step / 2.0))
+            .unwrap()
+            .metrics["tracking"];
+        for (kind, reference, at_h, half) in [
+            ("iae", r.iae, h.iae, h2.iae),
+            ("ise", r.ise, h.ise, h2.ise),
+            ("rmse", r.rmse, h.rmse, h2.rmse),
+        ] {
+            let limit = richardson(at_h, half);
+            assert!(
+                (limit / reference - 1.0).abs() < 2e-5,
+                "{case} {kind}: reference {reference}, co-simulation limit {limit}"
+            );
+            assert!(
+                (at_h / reference - 1.0).abs() < 1e-3,
+                "{case} {kind}: {at_h} at the default step, reference {reference}"
+            );
+        }
+    }
+}
