@@ -74,3 +74,60 @@ fn maadc_rejects_a_constant_input_disturbance_and_estimates_it() {
     println!("IAE with DOB {with}, IMC alone {without}");
     assert!(with < 0.1 * without, "{with} vs {without}");
 }
+
+#[test]
+fn a_plant_at_rest_starts_with_no_estimate_and_its_steady_input() {
+    // The CSTR at rest under u_ss: the MAADC with that setpoint must start with D̂(0) = 0
+    // and u(0) = u_ss, and stay there (the settling of the DOB filters once made
+    // D̂(0) = −51·(u_c − v̂)).
+    let model = Builtin::named("cstr").unwrap();
+    let u_ss = 0.35;
+    let mut x = model.initial_state();
+    integrate(
+        |x| model.derivative(x, &[u_ss]),
+        &mut x,
+        200.0,
+        0.0,
+        &Tolerance::default(),
+    )
+    .unwrap();
+    let rate: f64 = model.derivative(&x, &[u_ss]).iter().map(|v| v.abs()).sum();
+    assert!(rate < 1e-10, "not at rest: |ẋ| = {rate:e}");
+    let y_ss = model.h(&x)[0];
+    let design = NonlinearMaadcDesign {
+        relative_degree: 1,
+        lambda: 0.7,
+        tau: 0.02,
+        dob: true,
+        limits: None,
+    };
+    let mut c = NonlinearMaadc::new(model.clone(), design, &x, Tolerance::default()).unwrap();
+    let first = c.outputs(y_ss, y_ss);
+    assert!(
+        (first.u - u_ss).abs() < 1e-9 && first.d_hat.abs() < 1e-9,
+        "u(0) = {}, D̂(0) = {}",
+        first.u,
+        first.d_hat
+    );
+    // A setpoint step at t = 0: still no estimate, and u(0) is the IMC's own u_c(0).
+    let step = c.clone().outputs(y_ss + 0.05, y_ss);
+    assert!(
+        step.d_hat.abs() < 1e-9 && (step.u - step.u_c).abs() < 1e-9 && step.u_c > u_ss,
+        "{step:?}"
+    );
+    let (h, mut s) = (0.01, 0.0);
+    for _ in 0..500 {
+        let y = model.h(&x)[0];
+        let o = c.outputs(y_ss, y);
+        assert!((o.u - u_ss).abs() < 1e-8 && o.d_hat.abs() < 1e-8, "{o:?}");
+        c.step(h, y_ss, y).unwrap();
+        s = integrate(
+            |x| model.derivative(x, &[o.u]),
+            &mut x,
+            h,
+            s,
+            &Tolerance::default(),
+        )
+        .unwrap();
+    }
+}
