@@ -685,19 +685,51 @@ impl Linear {
     }
 }
 
-fn product(m: &[f64], cols: usize, v: &[f64], out: &mut [f64]) {
-    for (r, o) in out.iter_mut().enumerate() {
-        *o = m[r * cols..(r + 1) * cols]
-            .iter()
-            .zip(v)
-            .map(|(a, b)| a * b)
-            .sum();
+/// A row-major matrix's nonzero entries by row (the joined loop is mostly zeros: each
+/// block's rows touch only its own states and inputs).
+struct Sparse {
+    starts: Vec<usize>,
+    columns: Vec<usize>,
+    values: Vec<f64>,
+}
+
+impl Sparse {
+    fn of(m: &[f64], cols: usize) -> Self {
+        let mut s = Sparse {
+            starts: vec![0],
+            columns: Vec::new(),
+            values: Vec::new(),
+        };
+        for row in m.chunks(cols.max(1)) {
+            for (c, v) in row.iter().enumerate() {
+                if *v != 0.0 {
+                    s.columns.push(c);
+                    s.values.push(*v);
+                }
+            }
+            s.starts.push(s.columns.len());
+        }
+        s
+    }
+
+    fn product(&self, v: &[f64], out: &mut [f64]) {
+        for (r, o) in out.iter_mut().enumerate() {
+            let (a, b) = (self.starts[r], self.starts[r + 1]);
+            *o = self.columns[a..b]
+                .iter()
+                .zip(&self.values[a..b])
+                .map(|(c, x)| x * v[*c])
+                .sum();
+        }
     }
 }
 
 /// The run's state besides x: the lines' histories and the layout of v.
 struct Runner<'a> {
     linear: Linear,
+    dx: Sparse,
+    entering: Sparse,
+    probes: Sparse,
     /// (delay, channels) of every line, in order.
     lines: Vec<(f64, usize)>,
     histories: Vec<History>,
@@ -726,16 +758,11 @@ impl Runner<'_> {
     fn derivative(&mut self, t: f64, x: &[f64], dx: &mut [f64]) {
         let n = self.linear.states;
         self.fill(t, &x[..n]);
-        product(&self.linear.dx, self.linear.cols, &self.v, &mut dx[..n]);
+        self.dx.product(&self.v, &mut dx[..n]);
         if self.quadratures.is_empty() {
             return;
         }
-        product(
-            &self.linear.probes,
-            self.linear.cols,
-            &self.v,
-            &mut self.probe_values,
-        );
+        self.probes.product(&self.v, &mut self.probe_values);
         for (k, q) in self.quadratures.iter().enumerate() {
             let e = self.probe_values[q.reference] - self.probe_values[q.signal];
             let inside = t >= q.from && t <= q.to;
@@ -748,14 +775,14 @@ impl Runner<'_> {
     fn record(&mut self, t: f64) -> Vec<f64> {
         let l = &self.linear;
         let mut entering = vec![0.0; l.lines_len];
-        product(&l.entering, l.cols, &self.v, &mut entering);
+        self.entering.product(&self.v, &mut entering);
         let mut at = 0;
         for ((_, c), h) in self.lines.iter().zip(&mut self.histories) {
             h.push(t, &entering[at..at + c]);
             at += c;
         }
         let mut probes = vec![0.0; l.probe_count];
-        product(&l.probes, l.cols, &self.v, &mut probes);
+        self.probes.product(&self.v, &mut probes);
         probes
     }
 }
@@ -954,6 +981,9 @@ pub fn simulate_with(
     let probe_count = linear.probe_count;
     debug_assert_eq!(linear.channels, lines.iter().map(|l| l.1).sum::<usize>());
     let mut r = Runner {
+        dx: Sparse::of(&linear.dx, cols),
+        entering: Sparse::of(&linear.entering, cols),
+        probes: Sparse::of(&linear.probes, cols),
         linear,
         lines,
         histories,

@@ -246,6 +246,10 @@ fn import_all(
     Ok(out)
 }
 
+/// A reference run's cost relative to one co-simulation of the case at its step (for the
+/// order tasks start in; adaptive integration to 1e-10 with every dead-time echo).
+const REFERENCE_COST: f64 = 8.0;
+
 /// Runs every scenario of `config`; writes results to `config.out`.
 pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, RunError> {
     let scenarios: Vec<Scenario> = config
@@ -383,8 +387,34 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
         .num_threads(config.jobs.unwrap_or(0))
         .build()
         .map_err(|e| RunError::Output(format!("cannot start the worker threads: {e}")))?;
+    // The workers take the tasks from one queue, the costliest first (a reference or an h/4
+    // run started last would keep one core busy alone); results go back to task order, so
+    // the output does not depend on the order they finish in.
+    let cost = |t: &Task| -> f64 {
+        let s = &scenarios[t.scenario()];
+        let steps = |case: usize| (s.stop - s.start) / s.case_step(Some(&s.cases[case]));
+        match t {
+            Task::Case { case, .. } => steps(*case),
+            Task::Refined { case, divisor, .. } => f64::from(*divisor) * steps(*case),
+            Task::Reference { case, .. } => REFERENCE_COST * steps(*case),
+            Task::Sweep { sweep, omega, .. } => {
+                let w = &s.sweeps[*sweep];
+                (s.stop - s.start) / s.sweep_step(w, w.omegas[*omega])
+            }
+        }
+    };
+    let mut queue: Vec<(usize, f64)> = tasks.iter().map(cost).enumerate().collect();
+    queue.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let mut finished: Vec<(usize, Result<Produced, ScenarioError>)> = pool.install(|| {
+        queue
+            .iter()
+            .par_bridge()
+            .map(|(i, _)| (*i, run_task(&tasks[*i])))
+            .collect()
+    });
+    finished.sort_by_key(|(i, _)| *i);
     let results: Vec<Result<Produced, ScenarioError>> =
-        pool.install(|| tasks.par_iter().map(run_task).collect());
+        finished.into_iter().map(|(_, r)| r).collect();
     let mut results = results.into_iter();
     let mut summary = Summary::default();
     let mut text = String::from("# Quell validation report\n\nEvery thesis case study co-simulated by the Quell harness with the packaged FMUs. Tables give the metrics of each case; claims are the thesis's statements checked on our numbers.\n\n");
