@@ -192,14 +192,24 @@ fn undefined_relative_degrees_and_unstable_zero_dynamics_are_refused() {
         fn outputs(&self) -> Vec<String> {
             vec!["x1".into()]
         }
-        fn f<T: quell_control::nonlinear::Scalar>(&self, x: &[T]) -> Vec<T> {
+        fn f<T: quell_control::nonlinear::Scalar>(
+            &self,
+            x: &[T],
+        ) -> quell_control::nonlinear::Values<T> {
             self.0.f(x)
         }
-        fn g<T: quell_control::nonlinear::Scalar>(&self, x: &[T], j: usize) -> Vec<T> {
+        fn g<T: quell_control::nonlinear::Scalar>(
+            &self,
+            x: &[T],
+            j: usize,
+        ) -> quell_control::nonlinear::Values<T> {
             self.0.g(x, j)
         }
-        fn h<T: quell_control::nonlinear::Scalar>(&self, x: &[T]) -> Vec<T> {
-            vec![x[0]]
+        fn h<T: quell_control::nonlinear::Scalar>(
+            &self,
+            x: &[T],
+        ) -> quell_control::nonlinear::Values<T> {
+            quell_control::nonlinear::Values::from_vec(vec![x[0]])
         }
     }
     let m = Output1(Cstr::default());
@@ -228,14 +238,24 @@ fn undefined_relative_degrees_and_unstable_zero_dynamics_are_refused() {
         fn outputs(&self) -> Vec<String> {
             vec!["y".into()]
         }
-        fn f<T: quell_control::nonlinear::Scalar>(&self, x: &[T]) -> Vec<T> {
-            vec![-x[0], -x[1] + x[0]]
+        fn f<T: quell_control::nonlinear::Scalar>(
+            &self,
+            x: &[T],
+        ) -> quell_control::nonlinear::Values<T> {
+            quell_control::nonlinear::Values::from_vec(vec![-x[0], -x[1] + x[0]])
         }
-        fn g<T: quell_control::nonlinear::Scalar>(&self, _x: &[T], _j: usize) -> Vec<T> {
-            vec![T::from(1.0), T::from(0.0)]
+        fn g<T: quell_control::nonlinear::Scalar>(
+            &self,
+            _x: &[T],
+            _j: usize,
+        ) -> quell_control::nonlinear::Values<T> {
+            quell_control::nonlinear::Values::from_vec(vec![T::from(1.0), T::from(0.0)])
         }
-        fn h<T: quell_control::nonlinear::Scalar>(&self, x: &[T]) -> Vec<T> {
-            vec![x[1] - x[0] * T::from(2.0)]
+        fn h<T: quell_control::nonlinear::Scalar>(
+            &self,
+            x: &[T],
+        ) -> quell_control::nonlinear::Values<T> {
+            quell_control::nonlinear::Values::from_vec(vec![x[1] - x[0] * T::from(2.0)])
         }
     }
     // G(s) = 1/(s+1)² − 2/(s+1) = (1 − 2(s + 1))/(s+1)² = (−2s − 1)/(s+1)²: zero at −1/2, stable.

@@ -341,7 +341,7 @@ impl Model for NonlinearPlant {
         };
         let (model, v, dv) = (&self.model, &self.v, &self.dv);
         let ramp = dv.iter().any(|s| *s != 0.0);
-        let mut inputs = v.clone();
+        let mut inputs = quell_control::nonlinear::Values::<f64>::from_slice(v);
         let result = self.integrator.advance(
             |tau, x, out| {
                 if ramp {

@@ -3,8 +3,9 @@
 //! allocations over 1000 steady exchange steps (set every Real input, get every Real output,
 //! fmi2DoStep), after a warm-up that fills the dead-time buffers. The instances are the
 //! runtime's own (`quell_fmu::instance::Instance`, what the C boundary calls), built in this
-//! process so that the allocator sees the model's code. The nonlinear kinds are measured and
-//! printed per internal integrator step.
+//! process so that the allocator sees the model's code. The nonlinear kinds (their adaptive
+//! integration included) are held to the same rule over 100 steps; the count per internal
+//! integrator step is printed.
 
 use quell_fmu::instance::Instance;
 use quell_fmu::{Config, Model, Status};
@@ -226,7 +227,8 @@ fn a_steady_step_of_every_linear_fmu_kind_allocates_nothing() {
 }
 
 #[test]
-fn nonlinear_fmus_report_allocations_per_internal_step() {
+fn a_steady_step_of_every_nonlinear_fmu_kind_allocates_nothing() {
+    let mut allocating = Vec::new();
     use quell_spec::{family, Family, Role};
     for (role, folder) in [
         (Role::Controller, "fmu/specs"),
@@ -254,6 +256,10 @@ fn nonlinear_fmus_report_allocations_per_internal_step() {
                 "{file}: {:.1} allocations per doStep, {per_step}",
                 n as f64 / 100.0
             );
+            if n > 0 {
+                allocating.push(format!("{file}: {n} allocations in 100 steps ({per_step})"));
+            }
         }
     }
+    assert!(allocating.is_empty(), "{}", allocating.join("\n"));
 }

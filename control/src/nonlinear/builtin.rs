@@ -4,6 +4,7 @@
 
 use super::expression::{ExpressionModel, ExpressionSpec};
 use super::models::{Cstr, Fermenter, QuadrupleTank, TestProblemC};
+use super::Values;
 use super::{ControlAffine, Scalar};
 use serde::{Deserialize, Serialize};
 
@@ -257,13 +258,13 @@ impl ControlAffine for Builtin {
     fn outputs(&self) -> Vec<String> {
         dispatch!(self, m => m.outputs())
     }
-    fn f<T: Scalar>(&self, x: &[T]) -> Vec<T> {
+    fn f<T: Scalar>(&self, x: &[T]) -> Values<T> {
         dispatch!(self, m => m.f(x))
     }
-    fn g<T: Scalar>(&self, x: &[T], j: usize) -> Vec<T> {
+    fn g<T: Scalar>(&self, x: &[T], j: usize) -> Values<T> {
         dispatch!(self, m => m.g(x, j))
     }
-    fn h<T: Scalar>(&self, x: &[T]) -> Vec<T> {
+    fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
         dispatch!(self, m => m.h(x))
     }
 }

@@ -20,14 +20,14 @@
 //! the estimate is evaluated at each communication point from the current measured state.
 
 use super::integrate::Integrator;
-use super::lie::{characteristic_matrix, lie_f};
+use super::lie::lie_f;
 use super::ControlAffine;
+use super::Values;
 use crate::error::DesignError;
 use crate::held::HeldSystem;
 use crate::network::{NetworkBuilder, Signal};
 use crate::persist::{push_flag, Persist, PersistError, Reader};
 use crate::tf::FirstOrder;
-use nalgebra::{DMatrix, DVector};
 
 /// A running state-measuring nonlinear DOB for model `M`.
 #[derive(Debug, Clone)]
@@ -96,27 +96,63 @@ impl<M: ControlAffine + Clone> StateDob<M> {
         })
     }
 
-    fn external(&self, y: &[f64], x: &[f64], u: &[f64]) -> Vec<f64> {
-        let lf: Vec<f64> = self
-            .relative_degree
-            .iter()
-            .enumerate()
-            .map(|(i, ri)| lie_f(&self.model, x, i, *ri))
-            .collect();
-        y.iter().chain(&lf).chain(u).copied().collect()
+    fn external(&self, y: &[f64], x: &[f64], u: &[f64]) -> Values<f64> {
+        let mut w: Values<f64> = y.iter().copied().collect();
+        for (i, ri) in self.relative_degree.iter().enumerate() {
+            w.push(lie_f(&self.model, x, i, *ri));
+        }
+        w.extend_from_slice(u);
+        w
+    }
+
+    /// D̂ = C(x)⁻¹(z_y − z_lf) − z_u from the filter outputs `z` = [z_y; z_lf; z_u] at the
+    /// state `x`; None where C(x) is singular. Gaussian elimination with partial pivoting
+    /// in place (p is small), so nothing is allocated for p ≤ 4.
+    fn estimate_from_filters(&self, x: &[f64], z: &[f64]) -> Option<Values<f64>> {
+        let p = self.relative_degree.len();
+        let mut a: smallvec::SmallVec<[f64; 16]> = smallvec::SmallVec::new();
+        for (i, ri) in self.relative_degree.iter().enumerate() {
+            for j in 0..p {
+                a.push(super::lie::lie_g_lie_f(&self.model, x, i, j, ri - 1));
+            }
+        }
+        let mut b: Values<f64> = (0..p).map(|i| z[i] - z[p + i]).collect();
+        for col in 0..p {
+            let pivot =
+                (col..p).max_by(|&i, &j| a[i * p + col].abs().total_cmp(&a[j * p + col].abs()))?;
+            if a[pivot * p + col] == 0.0 || a[pivot * p + col].is_nan() {
+                return None;
+            }
+            if pivot != col {
+                for k in 0..p {
+                    a.swap(col * p + k, pivot * p + k);
+                }
+                b.swap(col, pivot);
+            }
+            for row in col + 1..p {
+                let f = a[row * p + col] / a[col * p + col];
+                for k in col..p {
+                    a[row * p + k] -= f * a[col * p + k];
+                }
+                b[row] -= f * b[col];
+            }
+        }
+        for row in (0..p).rev() {
+            let mut v = b[row];
+            for k in row + 1..p {
+                v -= a[row * p + k] * b[k];
+            }
+            b[row] = v / a[row * p + row];
+        }
+        Some((0..p).map(|j| b[j] - z[2 * p + j]).collect())
     }
 
     /// The estimate D̂ at `t` for measured outputs `y`, states `x` and inputs `u`; None where
     /// C(x) is singular.
-    pub fn estimate(&mut self, t: f64, y: &[f64], x: &[f64], u: &[f64]) -> Option<Vec<f64>> {
-        let p = y.len();
+    pub fn estimate(&mut self, t: f64, y: &[f64], x: &[f64], u: &[f64]) -> Option<Values<f64>> {
         let w = self.external(y, x, u);
-        let z = self.filters.outputs(t, &w);
-        let c = characteristic_matrix(&self.model, x, &self.relative_degree);
-        let c = DMatrix::from_fn(p, p, |i, j| c[i][j]);
-        let rhs = DVector::from_fn(p, |i, _| z[i] - z[p + i]);
-        let v = c.lu().solve(&rhs)?;
-        Some((0..p).map(|j| v[j] - z[2 * p + j]).collect())
+        let z = Values::<f64>::from_slice(self.filters.outputs(t, &w));
+        self.estimate_from_filters(x, &z)
     }
 
     /// Puts the filters at rest on the current signals (matched initial conditions: D̂ starts
@@ -152,29 +188,17 @@ impl<M: ControlAffine + Clone> StateDob<M> {
             return;
         }
         let p = y.len();
-        let dlf: Vec<f64> = if dx.is_empty() {
-            vec![0.0; p]
+        let mut slopes: Values<f64> = (0..p).map(|k| dy.get(k).copied().unwrap_or(0.0)).collect();
+        if dx.is_empty() {
+            slopes.extend((0..p).map(|_| 0.0));
         } else {
             let eps = 1e-6;
-            let xp: Vec<f64> = x.iter().zip(dx).map(|(a, b)| a + eps * b).collect();
-            let xm: Vec<f64> = x.iter().zip(dx).map(|(a, b)| a - eps * b).collect();
+            let xp: Values<f64> = x.iter().zip(dx).map(|(a, b)| a + eps * b).collect();
+            let xm: Values<f64> = x.iter().zip(dx).map(|(a, b)| a - eps * b).collect();
             let (wp, wm) = (self.external(y, &xp, u), self.external(y, &xm, u));
-            (0..p)
-                .map(|i| (wp[p + i] - wm[p + i]) / (2.0 * eps))
-                .collect()
-        };
-        let zero = |v: &[f64], n: usize| {
-            if v.is_empty() {
-                vec![0.0; n]
-            } else {
-                v.to_vec()
-            }
-        };
-        let slopes: Vec<f64> = zero(dy, p)
-            .into_iter()
-            .chain(dlf)
-            .chain(zero(du, u.len()))
-            .collect();
+            slopes.extend((0..p).map(|i| (wp[p + i] - wm[p + i]) / (2.0 * eps)));
+        }
+        slopes.extend((0..u.len()).map(|k| du.get(k).copied().unwrap_or(0.0)));
         self.filters.advance(t, h, &w, &slopes);
     }
 
@@ -195,31 +219,24 @@ impl<M: ControlAffine + Clone> StateDob<M> {
         dy: &[f64],
         dx: &[f64],
         du: &[f64],
-    ) -> Vec<f64> {
+    ) -> Values<f64> {
         let p = y.len();
         let w = self.external(y, x, u);
         let slope = |v: &[f64], k: usize| v.get(k).copied().unwrap_or(0.0);
-        let zd = {
-            let dlf = vec![0.0; p];
-            let slopes: Vec<f64> = (0..p)
-                .map(|k| slope(dy, k))
-                .chain(dlf)
-                .chain((0..u.len()).map(|k| slope(du, k)))
-                .collect();
-            self.filters.output_rates(t, &w, &slopes).to_vec()
-        };
-        let z = self.filters.outputs(t, &w).to_vec();
+        let slopes: Values<f64> = (0..p)
+            .map(|k| slope(dy, k))
+            .chain((0..p).map(|_| 0.0))
+            .chain((0..u.len()).map(|k| slope(du, k)))
+            .collect();
+        let zd = Values::<f64>::from_slice(self.filters.output_rates(t, &w, &slopes));
+        let z = Values::<f64>::from_slice(self.filters.outputs(t, &w));
         let eps = 1e-7;
-        let at = |sign: f64| -> Option<Vec<f64>> {
-            let xs: Vec<f64> = (0..x.len())
+        let at = |sign: f64| -> Option<Values<f64>> {
+            let xs: Values<f64> = (0..x.len())
                 .map(|k| x[k] + sign * eps * slope(dx, k))
                 .collect();
-            let zs: Vec<f64> = z.iter().zip(&zd).map(|(a, b)| a + sign * eps * b).collect();
-            let c = characteristic_matrix(&self.model, &xs, &self.relative_degree);
-            let c = DMatrix::from_fn(p, p, |i, j| c[i][j]);
-            let rhs = DVector::from_fn(p, |i, _| zs[i] - zs[p + i]);
-            let v = c.lu().solve(&rhs)?;
-            Some((0..p).map(|j| v[j] - zs[2 * p + j]).collect())
+            let zs: Values<f64> = z.iter().zip(&zd).map(|(a, b)| a + sign * eps * b).collect();
+            self.estimate_from_filters(&xs, &zs)
         };
         match (at(1.0), at(-1.0)) {
             (Some(a), Some(b)) => a
@@ -227,7 +244,7 @@ impl<M: ControlAffine + Clone> StateDob<M> {
                 .zip(&b)
                 .map(|(a, b)| (a - b) / (2.0 * eps))
                 .collect(),
-            _ => vec![f64::NAN; p],
+            _ => Values::from_elem(f64::NAN, p),
         }
     }
 }
@@ -252,6 +269,8 @@ impl<M> Persist for StateDob<M> {
 #[derive(Debug, Clone)]
 pub struct ObserverDob<M> {
     model: M,
+    /// The model's state dimension n.
+    n: usize,
     relative_degree: usize,
     tau: f64,
     /// [z (n), y filter (r), u filter (r)].
@@ -297,6 +316,7 @@ impl<M: ControlAffine + Clone> ObserverDob<M> {
         state[..n].copy_from_slice(z0);
         Ok(Self {
             model,
+            n,
             relative_degree,
             tau,
             state,
@@ -321,14 +341,14 @@ impl<M: ControlAffine + Clone> ObserverDob<M> {
     }
 
     fn v_hat(&self, s: &[f64], y: f64) -> f64 {
-        let (n, r) = (self.model.states().len(), self.relative_degree);
+        let (n, r) = (self.n, self.relative_degree);
         let z = &s[..n];
         let yd = self.chain_output_derivative(y, &s[n..n + r]);
         (yd - lie_f(&self.model, z, 0, r)) / super::lie::lie_g_lie_f(&self.model, z, 0, 0, r - 1)
     }
 
     fn field(&self, s: &[f64], y: f64, u: f64, ds: &mut [f64]) {
-        let (n, r) = (self.model.states().len(), self.relative_degree);
+        let (n, r) = (self.n, self.relative_degree);
         ds[..n].copy_from_slice(&self.model.derivative(&s[..n], &[self.v_hat(s, y)]));
         for (k, base) in [(n, y), (n + r, u)] {
             for j in 0..r {
@@ -347,7 +367,7 @@ impl<M: ControlAffine + Clone> ObserverDob<M> {
         if self.started {
             return;
         }
-        let (n, r) = (self.model.states().len(), self.relative_degree);
+        let (n, r) = (self.n, self.relative_degree);
         for j in 0..r {
             self.state[n + j] = y;
             self.state[n + r + j] = u;
@@ -358,15 +378,27 @@ impl<M: ControlAffine + Clone> ObserverDob<M> {
     /// The estimate D̂ for measurement `y` and plant input `u` (the filters are put at rest on
     /// them first if this is the first instant).
     pub fn estimate(&self, y: f64, u: f64) -> f64 {
-        let mut c = self.clone();
-        c.start(y, u);
-        let (n, r) = (c.model.states().len(), c.relative_degree);
-        c.v_hat(&c.state, y) - c.state[n + 2 * r - 1]
+        let s = self.started_state(y, u);
+        let (n, r) = (self.n, self.relative_degree);
+        self.v_hat(&s, y) - s[n + 2 * r - 1]
+    }
+
+    /// The state, with the filters at rest on `y` and `u` if not started yet.
+    fn started_state(&self, y: f64, u: f64) -> super::Values<f64> {
+        let mut s = super::Values::from_slice(&self.state);
+        if !self.started {
+            let (n, r) = (self.n, self.relative_degree);
+            for j in 0..r {
+                s[n + j] = y;
+                s[n + r + j] = u;
+            }
+        }
+        s
     }
 
     /// The observer's state estimate z.
     pub fn state_estimate(&self) -> &[f64] {
-        &self.state[..self.model.states().len()]
+        &self.state[..self.n]
     }
 
     /// Advances by `h` with `y` and `u` held.
@@ -423,20 +455,18 @@ impl<M: ControlAffine + Clone> ObserverDob<M> {
     /// The time derivative of the estimate with y and u rising at `dy`, `du` (central
     /// difference along the state's own derivative).
     pub fn estimate_rate(&self, y: f64, u: f64, dy: f64, du: f64) -> f64 {
-        let mut c = self.clone();
-        c.start(y, u);
-        let mut ds = vec![0.0; c.state.len()];
-        c.field(&c.state.clone(), y, u, &mut ds);
+        let state = self.started_state(y, u);
+        let mut ds = super::Values::from_elem(0.0, state.len());
+        self.field(&state, y, u, &mut ds);
         let eps = 1e-7;
+        let (n, r) = (self.n, self.relative_degree);
         let at = |sign: f64| {
-            let s: Vec<f64> = c
-                .state
+            let s: super::Values<f64> = state
                 .iter()
                 .zip(&ds)
                 .map(|(s, d)| s + sign * eps * d)
                 .collect();
-            let (n, r) = (c.model.states().len(), c.relative_degree);
-            c.v_hat(&s, y + sign * eps * dy) - s[n + 2 * r - 1]
+            self.v_hat(&s, y + sign * eps * dy) - s[n + 2 * r - 1]
         };
         let _ = du;
         (at(1.0) - at(-1.0)) / (2.0 * eps)

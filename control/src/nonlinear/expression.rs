@@ -12,6 +12,7 @@
 //! at most [`MAX_LENGTH`] characters, [`MAX_DEPTH`] levels of nesting and a stack of
 //! [`MAX_STACK`] values, so any text is parsed and evaluated in bounded time and memory.
 
+use super::Values;
 use super::{ControlAffine, Scalar};
 use serde::{Deserialize, Serialize};
 
@@ -507,7 +508,8 @@ impl ExpressionModel {
         self.spec.initial.clone()
     }
 
-    fn table<T: Scalar>(&self, x: &[T]) -> Vec<T> {
+    /// States then parameter values, the variables the expressions index (inline up to 16).
+    fn table<T: Scalar>(&self, x: &[T]) -> smallvec::SmallVec<[T; 16]> {
         x.iter()
             .copied()
             .chain(self.values.iter().map(|v| T::from(*v)))
@@ -525,15 +527,15 @@ impl ControlAffine for ExpressionModel {
     fn outputs(&self) -> Vec<String> {
         self.spec.outputs.clone()
     }
-    fn f<T: Scalar>(&self, x: &[T]) -> Vec<T> {
+    fn f<T: Scalar>(&self, x: &[T]) -> Values<T> {
         let v = self.table(x);
         self.f.iter().map(|e| e.eval(&v)).collect()
     }
-    fn g<T: Scalar>(&self, x: &[T], j: usize) -> Vec<T> {
+    fn g<T: Scalar>(&self, x: &[T], j: usize) -> Values<T> {
         let v = self.table(x);
         self.g[j].iter().map(|e| e.eval(&v)).collect()
     }
-    fn h<T: Scalar>(&self, x: &[T]) -> Vec<T> {
+    fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
         let v = self.table(x);
         self.h.iter().map(|e| e.eval(&v)).collect()
     }

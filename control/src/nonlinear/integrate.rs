@@ -250,8 +250,8 @@ const C: [f64; 7] = [0.0, 0.2, 0.3, 0.8, 8.0 / 9.0, 1.0, 1.0];
 /// suggestion (the last accepted internal step, kept by the caller between calls; 0 lets the
 /// integrator choose). Returns the step to suggest next time. Allocates its work buffers;
 /// use an [`Integrator`] to reuse them.
-pub fn integrate(
-    mut field: impl FnMut(&[f64]) -> Vec<f64>,
+pub fn integrate<V: AsRef<[f64]>>(
+    mut field: impl FnMut(&[f64]) -> V,
     x: &mut [f64],
     h: f64,
     first_step: f64,
@@ -259,7 +259,7 @@ pub fn integrate(
 ) -> Result<f64, IntegrationError> {
     let mut integrator = Integrator::default();
     let stats = integrator.advance(
-        |_, x, dx| dx.copy_from_slice(&field(x)),
+        |_, x, dx| dx.copy_from_slice(field(x).as_ref()),
         x,
         h,
         first_step,

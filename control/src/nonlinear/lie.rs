@@ -56,7 +56,7 @@ pub enum GeometryError {
 }
 
 fn directional<T: Scalar>(x: &[T], v: &[T], fun: impl Fn(&[Dual<T>]) -> Dual<T>) -> T {
-    let xs: Vec<Dual<T>> = x.iter().zip(v).map(|(a, b)| Dual::new(*a, *b)).collect();
+    let xs: super::Values<Dual<T>> = x.iter().zip(v).map(|(a, b)| Dual::new(*a, *b)).collect();
     fun(&xs).eps
 }
 
@@ -212,6 +212,15 @@ pub fn characteristic_matrix<M: ControlAffine, T: Scalar>(
     r: &[usize],
 ) -> Vec<Vec<T>> {
     let inputs = m.inputs().len();
+    characteristic_rows(m, x, r, inputs)
+}
+
+fn characteristic_rows<M: ControlAffine, T: Scalar>(
+    m: &M,
+    x: &[T],
+    r: &[usize],
+    inputs: usize,
+) -> Vec<Vec<T>> {
     r.iter()
         .enumerate()
         .map(|(i, ri)| {
@@ -292,14 +301,23 @@ pub fn hirschorn_input<M: ControlAffine, T: Scalar>(
     x: &[T],
     r: &[usize],
     y_r: &[T],
-) -> Option<Vec<T>> {
-    let c = characteristic_matrix(m, x, r);
+) -> Option<super::Values<T>> {
+    if r.len() == 1 {
+        // SISO: v = (y^{(r)} − L_f^r h)/L_g L_f^{r−1} h, without building matrices.
+        let lg = lie_g_lie_f(m, x, 0, 0, r[0] - 1);
+        if lg.re() == 0.0 {
+            return None;
+        }
+        return Some(smallvec::smallvec![(y_r[0] - lie_f(m, x, 0, r[0])) / lg]);
+    }
+    // Square by construction (checked at design): as many inputs as outputs.
+    let c = characteristic_rows(m, x, r, r.len());
     let rhs: Vec<T> = r
         .iter()
         .enumerate()
         .map(|(i, ri)| y_r[i] - lie_f(m, x, i, *ri))
         .collect();
-    solve(c, rhs)
+    solve(c, rhs).map(super::Values::from_vec)
 }
 
 /// Eigenvalues of the linearized zero dynamics at the equilibrium `x0` (n − Σ r_i values):
@@ -340,7 +358,7 @@ pub fn zero_dynamics_eigenvalues<M: ControlAffine>(
                     *d += gj * *vj;
                 }
             }
-            Some(dx)
+            Some(dx.to_vec())
         };
         let mut jac = DMatrix::zeros(n, n);
         for k in 0..n {
@@ -401,5 +419,5 @@ pub fn hirschorn(
     r: &[usize],
     y_r: &[f64],
 ) -> Option<DVector<f64>> {
-    hirschorn_input(m, x, r, y_r).map(DVector::from_vec)
+    hirschorn_input(m, x, r, y_r).map(|v| DVector::from_column_slice(&v))
 }

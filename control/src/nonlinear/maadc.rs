@@ -65,6 +65,8 @@ pub struct NonlinearOutputs {
 #[derive(Debug, Clone)]
 pub struct NonlinearMaadc<M> {
     model: M,
+    /// The model's state dimension n.
+    n: usize,
     design: NonlinearMaadcDesign,
     /// [z_c (n), IMC filter (r), z_o (n), y filter (r), u filter (r)].
     state: Vec<f64>,
@@ -119,7 +121,7 @@ pub fn equilibrium_with_output<M: ControlAffine>(
     let residual = |z: &[f64], v: f64| -> Vec<f64> {
         let mut r = model.derivative(z, &[v]);
         r.push(model.h(z)[0] - y);
-        r
+        r.to_vec()
     };
     let mut z = z0.to_vec();
     // Start v at the input that best holds z0 in least squares.
@@ -205,6 +207,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         state[n + r..2 * n + r].copy_from_slice(x0);
         Ok(Self {
             model,
+            n,
             design,
             state,
             started: false,
@@ -217,7 +220,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     }
 
     fn parts(&self) -> (usize, usize) {
-        (self.model.states().len(), self.design.relative_degree)
+        (self.n, self.design.relative_degree)
     }
 
     /// The design in force.
@@ -429,7 +432,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
 
     /// The controller's internal model state z_c.
     pub fn model_state(&self) -> &[f64] {
-        &self.state[..self.model.states().len()]
+        &self.state[..self.n]
     }
 }
 

@@ -23,6 +23,10 @@ pub trait Scalar: DualNum<Primitive = f64> + Copy {}
 
 impl<T: DualNum<Primitive = f64> + Copy> Scalar for T {}
 
+/// The values of f, g_j or h at a point: inline up to eight, so that evaluating a model
+/// of up to eight states (at any dual-number level) does not allocate.
+pub type Values<T> = smallvec::SmallVec<[T; 8]>;
+
 /// A control-affine model ẋ = f(x) + Σ_j g_j(x) v_j, y = h(x), generic over the scalar type.
 pub trait ControlAffine {
     /// State names, in order (their number is the state dimension n).
@@ -32,14 +36,14 @@ pub trait ControlAffine {
     /// Output names (p).
     fn outputs(&self) -> Vec<String>;
     /// The drift f(x), n values.
-    fn f<T: Scalar>(&self, x: &[T]) -> Vec<T>;
+    fn f<T: Scalar>(&self, x: &[T]) -> Values<T>;
     /// The input vector field g_j(x) of input `j`, n values.
-    fn g<T: Scalar>(&self, x: &[T], j: usize) -> Vec<T>;
+    fn g<T: Scalar>(&self, x: &[T], j: usize) -> Values<T>;
     /// The outputs h(x), p values.
-    fn h<T: Scalar>(&self, x: &[T]) -> Vec<T>;
+    fn h<T: Scalar>(&self, x: &[T]) -> Values<T>;
 
     /// ẋ for state `x` and inputs `v` (plain numbers).
-    fn derivative(&self, x: &[f64], v: &[f64]) -> Vec<f64> {
+    fn derivative(&self, x: &[f64], v: &[f64]) -> Values<f64> {
         let mut dx = self.f(x);
         for (j, vj) in v.iter().enumerate() {
             for (d, gj) in dx.iter_mut().zip(self.g(x, j)) {

@@ -2,6 +2,7 @@
 //! dimensionless CSTR (§7.4.2, §9.4), the continuous fermenter in centered coordinates
 //! (§8.3.2) and the quadruple tank (§10.3, Table 10.3.2).
 
+use super::Values;
 use super::{c, ControlAffine, Scalar};
 use serde::{Deserialize, Serialize};
 
@@ -24,17 +25,17 @@ impl ControlAffine for TestProblemC {
     fn outputs(&self) -> Vec<String> {
         names(&["y"])
     }
-    fn f<T: Scalar>(&self, x: &[T]) -> Vec<T> {
-        vec![
+    fn f<T: Scalar>(&self, x: &[T]) -> Values<T> {
+        smallvec::smallvec![
             x[1] + x[1].powi(3),
             -x[0] * c::<T>(2.0) - x[1] * c::<T>(3.0),
         ]
     }
-    fn g<T: Scalar>(&self, x: &[T], _j: usize) -> Vec<T> {
-        vec![c(0.0), c::<T>(1.0) + x[0].powi(2) * c::<T>(0.1)]
+    fn g<T: Scalar>(&self, x: &[T], _j: usize) -> Values<T> {
+        smallvec::smallvec![c(0.0), c::<T>(1.0) + x[0].powi(2) * c::<T>(0.1)]
     }
-    fn h<T: Scalar>(&self, x: &[T]) -> Vec<T> {
-        vec![x[1]]
+    fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
+        smallvec::smallvec![x[1]]
     }
 }
 
@@ -91,18 +92,18 @@ impl ControlAffine for Cstr {
     fn outputs(&self) -> Vec<String> {
         names(&["y"])
     }
-    fn f<T: Scalar>(&self, x: &[T]) -> Vec<T> {
+    fn f<T: Scalar>(&self, x: &[T]) -> Values<T> {
         let r = self.rate(x);
-        vec![
+        smallvec::smallvec![
             -x[0] * c::<T>(self.alpha) + r,
             -x[1] * c::<T>(self.alpha) + r * c::<T>(self.b) - x[1] * c::<T>(self.beta),
         ]
     }
-    fn g<T: Scalar>(&self, _x: &[T], _j: usize) -> Vec<T> {
-        vec![c(0.0), c(self.beta)]
+    fn g<T: Scalar>(&self, _x: &[T], _j: usize) -> Values<T> {
+        smallvec::smallvec![c(0.0), c(self.beta)]
     }
-    fn h<T: Scalar>(&self, x: &[T]) -> Vec<T> {
-        vec![x[1]]
+    fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
+        smallvec::smallvec![x[1]]
     }
 }
 
@@ -163,24 +164,24 @@ impl ControlAffine for Fermenter {
     fn outputs(&self) -> Vec<String> {
         names(&["y"])
     }
-    fn f<T: Scalar>(&self, x: &[T]) -> Vec<T> {
+    fn f<T: Scalar>(&self, x: &[T]) -> Values<T> {
         let (bx, s) = (x[0] + c::<T>(self.x0), x[1] + c::<T>(self.s0));
         let growth = self.mu(s) * bx;
-        vec![
+        smallvec::smallvec![
             growth - bx * c::<T>(self.f0 / self.volume),
             -growth / c::<T>(self.yield_coefficient)
                 + (c::<T>(self.feed) - s) * c::<T>(self.f0 / self.volume),
         ]
     }
-    fn g<T: Scalar>(&self, x: &[T], _j: usize) -> Vec<T> {
+    fn g<T: Scalar>(&self, x: &[T], _j: usize) -> Values<T> {
         let (bx, s) = (x[0] + c::<T>(self.x0), x[1] + c::<T>(self.s0));
-        vec![
+        smallvec::smallvec![
             -bx / c::<T>(self.volume),
             (c::<T>(self.feed) - s) / c::<T>(self.volume),
         ]
     }
-    fn h<T: Scalar>(&self, x: &[T]) -> Vec<T> {
-        vec![x[1]]
+    fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
+        smallvec::smallvec![x[1]]
     }
 }
 
@@ -236,25 +237,25 @@ impl ControlAffine for QuadrupleTank {
     fn outputs(&self) -> Vec<String> {
         names(&["y1", "y2"])
     }
-    fn f<T: Scalar>(&self, x: &[T]) -> Vec<T> {
-        vec![
+    fn f<T: Scalar>(&self, x: &[T]) -> Values<T> {
+        smallvec::smallvec![
             -self.outflow(x, 0, 0) + self.outflow(x, 2, 0),
             -self.outflow(x, 1, 1) + self.outflow(x, 3, 1),
             -self.outflow(x, 2, 2),
             -self.outflow(x, 3, 3),
         ]
     }
-    fn g<T: Scalar>(&self, _x: &[T], j: usize) -> Vec<T> {
+    fn g<T: Scalar>(&self, _x: &[T], j: usize) -> Values<T> {
         let [k1, k2] = self.pump;
         let [g1, g2] = self.valve;
         let a = self.area;
         if j == 0 {
-            vec![c(g1 * k1 / a[0]), c(0.0), c(0.0), c((1.0 - g1) * k1 / a[3])]
+            smallvec::smallvec![c(g1 * k1 / a[0]), c(0.0), c(0.0), c((1.0 - g1) * k1 / a[3])]
         } else {
-            vec![c(0.0), c(g2 * k2 / a[1]), c((1.0 - g2) * k2 / a[2]), c(0.0)]
+            smallvec::smallvec![c(0.0), c(g2 * k2 / a[1]), c((1.0 - g2) * k2 / a[2]), c(0.0)]
         }
     }
-    fn h<T: Scalar>(&self, x: &[T]) -> Vec<T> {
-        vec![x[0] * c::<T>(self.sensor), x[1] * c::<T>(self.sensor)]
+    fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
+        smallvec::smallvec![x[0] * c::<T>(self.sensor), x[1] * c::<T>(self.sensor)]
     }
 }

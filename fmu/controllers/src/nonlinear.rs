@@ -352,13 +352,16 @@ pub struct NonlinearSpecController {
     rtol: f64,
 }
 
+/// A handful of signal values, without allocating.
+type Small = quell_control::nonlinear::Values<f64>;
+
 impl NonlinearSpecController {
     /// Whether the states are inputs (measured), not estimates.
     fn measured_states(&self) -> bool {
         matches!(self.state.runtime, Runtime::StateDob(..) | Runtime::Chen(_))
     }
 
-    fn signals(&self, values: &Values) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    fn signals(&self, values: &Values) -> (Small, Small, Small) {
         let read = |base: u32, n: usize| (0..n as u32).map(|k| values.real(base + k)).collect();
         let states = if self.measured_states() {
             self.states
@@ -372,7 +375,7 @@ impl NonlinearSpecController {
         )
     }
 
-    fn slopes(&self, values: &Values) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    fn slopes(&self, values: &Values) -> (Small, Small, Small) {
         let read = |base: u32, n: usize| (0..n as u32).map(|k| values.slope(base + k)).collect();
         let states = if self.measured_states() {
             self.states
@@ -387,6 +390,10 @@ impl NonlinearSpecController {
     }
 
     /// The first state outside the region, as text.
+    fn is_outside(&self, x: &[f64]) -> bool {
+        (0..x.len()).any(|k| x[k] < self.region.lower[k] || x[k] > self.region.upper[k])
+    }
+
     fn outside(&self, x: &[f64]) -> Option<String> {
         (0..x.len())
             .find(|&k| x[k] < self.region.lower[k] || x[k] > self.region.upper[k])
@@ -558,7 +565,7 @@ impl Model for NonlinearSpecController {
                     d.initialize(&y, &x, &u);
                     d.estimate(t, &y, &x, &u)
                 }
-                .unwrap_or_else(|| vec![f64::NAN; self.inputs]);
+                .unwrap_or_else(|| Small::from_elem(f64::NAN, self.inputs));
                 for (j, d) in estimate.iter().enumerate() {
                     values.set_real(vr::ESTIMATE + j as u32, *d);
                 }
@@ -632,7 +639,7 @@ impl Model for NonlinearSpecController {
         };
         let (y, x, u) = self.signals(values);
         let (dy, dx, du) = self.slopes(values);
-        let watched: Vec<f64> = match &mut self.state.runtime {
+        let watched: Small = match &mut self.state.runtime {
             Runtime::StateDob(dob, started) => {
                 if dob.estimate(t, &y, &x, &u).is_none() {
                     return Err(format!(
@@ -654,24 +661,27 @@ impl Model for NonlinearSpecController {
                 if let Err(e) = o.advance(h, y[0], u[0], dy[0], du[0], budget) {
                     return integration(e, t, h);
                 }
-                o.state_estimate().to_vec()
+                Small::from_slice(o.state_estimate())
             }
             Runtime::Maadc(c) => {
                 let (r, dr) = (values.real(vr::SETPOINT), values.slope(vr::SETPOINT));
                 if let Err(e) = c.advance(h, r, y[0], dr, dy[0], budget) {
                     return integration(e, t, h);
                 }
-                c.model_state().to_vec()
+                Small::from_slice(c.model_state())
             }
         };
-        match self.outside(&watched) {
-            Some(why) if !self.state.outside => {
+        // The message is formatted only when the state leaves the region, not every step
+        // it stays outside.
+        let outside = self.state.outside;
+        match (outside, self.is_outside(&watched)) {
+            (false, true) => {
                 self.state.outside = true;
+                let why = self.outside(&watched).unwrap_or_default();
                 Ok(Step::Warning(format!("at t = {}: {why}", t + h)))
             }
-            Some(_) => Ok(Step::Complete),
-            None => {
-                self.state.outside = false;
+            (_, outside_now) => {
+                self.state.outside = outside_now;
                 Ok(Step::Complete)
             }
         }
