@@ -427,3 +427,80 @@ fn a_run_owns_its_output_folder() {
     assert_eq!(files(&d.join("out")), ["x"], "nothing beside the folder");
     assert_no_leftovers(d);
 }
+
+#[test]
+fn assertions_gate_the_run_and_the_junit_file_names_value_and_bound() {
+    use quick_xml::events::Event;
+    let dir = tempfile::tempdir().unwrap();
+    let scenario = root().join("tests/scenarios/assertions_short.toml");
+    let fmus = root().join("target/fmus");
+    let junit = dir.path().join("junit.xml");
+    let o = run_in(
+        dir.path(),
+        &[
+            "run",
+            scenario.to_str().unwrap(),
+            "--fmus",
+            fmus.to_str().unwrap(),
+            "--out",
+            "out",
+            "--no-accuracy",
+            "--junit",
+            junit.to_str().unwrap(),
+        ],
+    );
+    // One assertion fails: exit 1 (a check), naming it.
+    assert_fails(
+        &o,
+        1,
+        &["Every controller keeps the overshoot below 0.3 [maadc]"],
+    );
+    let xml = std::fs::read_to_string(&junit).unwrap();
+    let mut reader = quick_xml::Reader::from_str(&xml);
+    let (mut cases, mut failures, mut skipped) = (Vec::new(), Vec::new(), 0);
+    loop {
+        match reader.read_event().unwrap() {
+            Event::Start(e) | Event::Empty(e) => {
+                let attr = |name: &str| {
+                    e.attributes()
+                        .flatten()
+                        .find(|a| a.key.into_inner() == name)
+                        .map(|a| {
+                            a.normalized_value(quick_xml::XmlVersion::Explicit1_0)
+                                .unwrap()
+                                .into_owned()
+                        })
+                };
+                match e.name().into_inner() {
+                    "testcase" => cases.push(attr("name").unwrap()),
+                    "failure" => failures.push(attr("message").unwrap()),
+                    "skipped" => skipped += 1,
+                    _ => {}
+                }
+            }
+            Event::Eof => break,
+            _ => {}
+        }
+    }
+    // Five assertions, one of them on each of the three cases.
+    assert_eq!(cases.len(), 7, "{cases:?}");
+    assert!(cases
+        .iter()
+        .any(|c| c == "MAADC's overshoot is at least 0.1 (it is detuned here)"));
+    assert_eq!(skipped, 1, "the documented finding is skipped, not failed");
+    assert_eq!(failures.len(), 1, "{failures:?}");
+    assert!(
+        failures[0].starts_with("maadc tracking.overshoot = 3.78")
+            && failures[0].ends_with("expected below 3e-1"),
+        "{}",
+        failures[0]
+    );
+    // The HTML report stands alone: the plot is inline, nothing is linked.
+    let html = std::fs::read_to_string(dir.path().join("out/report.html")).unwrap();
+    assert!(
+        html.contains("<svg") && !html.contains("<img"),
+        "{}",
+        &html[..html.len().min(400)]
+    );
+    assert!(html.contains("<table>"));
+}

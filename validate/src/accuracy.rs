@@ -172,7 +172,7 @@ pub fn could_flip(claims: &[ClaimResult], table: &[Row]) -> Vec<String> {
     for c in claims {
         let claim = &c.claim;
         let small = error(&claim.smaller, &claim.metric);
-        let large = match (&claim.larger, claim.below) {
+        let large = match (&claim.larger, claim.below.or(claim.above)) {
             (_, Some(_)) => 0.0,
             (case, _) => {
                 error(
@@ -182,7 +182,7 @@ pub fn could_flip(claims: &[ClaimResult], table: &[Row]) -> Vec<String> {
             }
         };
         let margin = (c.values.1
-            * if claim.below.is_some() {
+            * if claim.below.or(claim.above).is_some() {
                 1.0
             } else {
                 claim.factor

@@ -8,6 +8,7 @@ pub mod accuracy;
 pub mod csv;
 pub mod gershgorin;
 pub mod import;
+pub mod junit;
 pub mod master;
 pub mod metrics;
 pub mod reference;

@@ -175,17 +175,22 @@ pub fn section(
         for c in claims {
             let _ = writeln!(
                 s,
-                "| {} | {} | {} = {:.6} < {}{} = {:.6} | {} |",
+                "| {} | {} | {} = {:.6} {} {}{} = {:.6} | {} |",
                 c.claim.text,
                 c.claim.metric,
                 c.claim.smaller,
                 c.values.0,
+                if c.claim.above.is_some() { ">" } else { "<" },
                 if c.claim.factor == 1.0 {
                     String::new()
                 } else {
                     format!("{} × ", c.claim.factor)
                 },
-                match (&c.claim.larger, &c.claim.larger_metric, c.claim.below) {
+                match (
+                    &c.claim.larger,
+                    &c.claim.larger_metric,
+                    c.claim.below.or(c.claim.above)
+                ) {
                     (_, _, Some(_)) => "bound".to_string(),
                     (case, Some(m), None) =>
                         format!("{} ({m})", case.as_deref().unwrap_or(&c.claim.smaller)),
@@ -349,4 +354,48 @@ pub fn gershgorin_table(result: &crate::gershgorin::GershgorinResult) -> String 
         result.spec.text, result.spec.ratio, result.spec.up_to, result.worst, verdict
     );
     s
+}
+
+/// The Markdown report as one self-contained HTML file: the tables rendered, every plot's SVG
+/// (a file under `dir`) inlined where the report links it.
+pub fn html(markdown: &str, dir: &std::path::Path) -> String {
+    use pulldown_cmark::{html, CowStr, Event, Options, Parser, Tag, TagEnd};
+    let mut in_image = false;
+    let events = Parser::new_ext(markdown, Options::ENABLE_TABLES).filter_map(|e| match e {
+        Event::Start(Tag::Image { dest_url, .. }) => {
+            in_image = true;
+            let path = dir.join(dest_url.as_ref());
+            // Only the report's own plots: relative, inside the output folder.
+            let inside = std::path::Path::new(dest_url.as_ref())
+                .components()
+                .all(|c| matches!(c, std::path::Component::Normal(_)));
+            let svg = if inside {
+                std::fs::read_to_string(&path).ok()
+            } else {
+                None
+            };
+            Some(Event::Html(CowStr::from(match svg {
+                Some(svg) => format!("<figure>{}</figure>", strip_xml_declaration(&svg)),
+                None => format!("<p>(missing plot {dest_url})</p>"),
+            })))
+        }
+        Event::End(TagEnd::Image) => {
+            in_image = false;
+            None
+        }
+        _ if in_image => None,
+        other => Some(other),
+    });
+    let mut body = String::new();
+    html::push_html(&mut body, events);
+    format!(
+        "<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>Quell validation report</title>\n<style>body{{font-family:sans-serif;max-width:1100px;margin:auto;padding:1em}}table{{border-collapse:collapse;margin:1em 0}}td,th{{border:1px solid #bbb;padding:2px 6px;font-size:90%}}figure{{margin:1em 0}}svg{{max-width:100%;height:auto}}</style>\n</head><body>\n{body}</body></html>\n"
+    )
+}
+
+fn strip_xml_declaration(svg: &str) -> &str {
+    match svg.find("<svg") {
+        Some(i) => &svg[i..],
+        None => svg,
+    }
 }

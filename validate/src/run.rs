@@ -39,6 +39,8 @@ pub struct Summary {
     pub claims_not_reproduced: Vec<String>,
     /// Claims documented as not holding that hold.
     pub claims_unexpected: Vec<String>,
+    /// Every claim or assertion with its verdict, in report order (for JUnit).
+    pub verdicts: Vec<crate::junit::Verdict>,
     /// Per scenario: name, cases, CPU seconds of its tasks.
     pub timings: Vec<(String, usize, f64)>,
     /// Metric values compared with a reference, and how many of them agree to 0.1 %.
@@ -493,6 +495,8 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
     }
     summary.report = out.join("report.md");
     write_atomic(&summary.report, &text).map_err(RunError::Output)?;
+    write_atomic(&out.join("report.html"), &crate::report::html(&text, out))
+        .map_err(RunError::Output)?;
     if config.accuracy {
         let csv = format!(
             "scenario,case,metric,kind,step,at_h,at_h_half,step_error,richardson,reference,relative_difference\n{}",
@@ -544,6 +548,9 @@ fn scenario_report(
     }
     let claims = scenario.judge(results);
     for c in &claims {
+        summary
+            .verdicts
+            .push(crate::junit::Verdict::of(&scenario.name, c));
         let line = format!("{}: {}", scenario.name, c.claim.text);
         match (c.holds, c.claim.holds) {
             (true, true) => summary.claims_hold += 1,

@@ -120,7 +120,9 @@ pub struct Claim {
     pub text: String,
     /// "metric.kind", e.g. "tracking.iae".
     pub metric: String,
-    /// Case expected to have the smaller value.
+    /// Case expected to have the smaller value (`case` is the same key, for bounds); `"*"`
+    /// checks the assertion on every case, one result each.
+    #[serde(alias = "case")]
     pub smaller: String,
     /// Case expected to have the larger value (or give `below`).
     #[serde(default)]
@@ -133,6 +135,10 @@ pub struct Claim {
     /// statements like "the estimation error is negligible"; the scenario says why the bound).
     #[serde(default)]
     pub below: Option<f64>,
+    /// A bound the case's value must stay above (a lower bound, e.g. a minimum settling
+    /// time or a margin), instead of another case.
+    #[serde(default)]
+    pub above: Option<f64>,
     /// Multiplies the larger case's value (default 1).
     #[serde(default = "one")]
     pub factor: f64,
@@ -222,8 +228,9 @@ pub struct Scenario {
     pub plots: Vec<PlotSpec>,
     /// Cases (at least one).
     pub cases: Vec<Case>,
-    /// Claims checked on the results.
-    #[serde(default)]
+    /// Claims (the thesis's) or assertions (a user's acceptance criteria; the same thing,
+    /// under either key) checked on the results.
+    #[serde(default, alias = "assertions")]
     pub claims: Vec<Claim>,
     /// Frequency sweeps.
     #[serde(default)]
@@ -601,19 +608,41 @@ impl Scenario {
                     claim.text, claim.factor
                 )));
             }
-            if claim.below.is_some() && (claim.larger.is_some() || claim.larger_metric.is_some()) {
+            let bounds = usize::from(claim.below.is_some()) + usize::from(claim.above.is_some());
+            if bounds > 0 && (claim.larger.is_some() || claim.larger_metric.is_some()) {
                 return Err(self.invalid(format!(
-                    "claim \"{}\": below excludes larger and larger_metric",
+                    "claim \"{}\": below and above exclude larger and larger_metric",
                     claim.text
                 )));
             }
-            if claim.larger.is_none() && claim.below.is_none() && claim.larger_metric.is_none() {
+            if bounds > 1 {
                 return Err(self.invalid(format!(
-                    "claim \"{}\": give larger (a case), larger_metric (another metric) or below (a bound)",
+                    "claim \"{}\": give below or above, not both (two assertions for a range)",
                     claim.text
                 )));
             }
-            for case in std::iter::once(&claim.smaller).chain(claim.larger.as_ref()) {
+            if let Some(b) = claim.below.or(claim.above).filter(|b| !b.is_finite()) {
+                return Err(self.invalid(format!(
+                    "claim \"{}\": bound {b}; expected a finite number",
+                    claim.text
+                )));
+            }
+            if claim.larger.is_none() && bounds == 0 && claim.larger_metric.is_none() {
+                return Err(self.invalid(format!(
+                    "claim \"{}\": give larger (a case), larger_metric (another metric), below or above (a bound)",
+                    claim.text
+                )));
+            }
+            if claim.smaller == "*" && claim.larger.is_some() {
+                return Err(self.invalid(format!(
+                    "claim \"{}\": case = \"*\" (every case) takes a bound or larger_metric, not larger",
+                    claim.text
+                )));
+            }
+            for case in std::iter::once(&claim.smaller)
+                .filter(|c| c.as_str() != "*")
+                .chain(claim.larger.as_ref())
+            {
                 if !names.contains(case.as_str()) {
                     return Err(
                         self.invalid(format!("claim \"{}\": no case \"{case}\"", claim.text))
@@ -888,10 +917,24 @@ impl Scenario {
         })
     }
 
-    /// Checks every claim on the results.
+    /// Checks every claim on the results (a claim on every case, `"*"`, gives one result per
+    /// case, its text naming the case).
     pub fn judge(&self, results: &[CaseResult]) -> Vec<ClaimResult> {
-        self.claims
-            .iter()
+        let expanded = self.claims.iter().flat_map(|claim| {
+            if claim.smaller == "*" {
+                self.cases
+                    .iter()
+                    .map(|c| Claim {
+                        smaller: c.name.clone(),
+                        text: format!("{} [{}]", claim.text, c.name),
+                        ..claim.clone()
+                    })
+                    .collect()
+            } else {
+                vec![claim.clone()]
+            }
+        });
+        expanded
             .filter_map(|claim| {
                 let get = |case: &str, metric: &str| {
                     let (metric, kind) = split_metric(metric)?;
@@ -902,6 +945,13 @@ impl Scenario {
                         .and_then(|m| m.get(kind))
                 };
                 let a = get(&claim.smaller, &claim.metric)?;
+                if let Some(bound) = claim.above {
+                    return Some(ClaimResult {
+                        holds: a > bound,
+                        values: (a, bound),
+                        claim,
+                    });
+                }
                 let b = match (&claim.larger, &claim.larger_metric, claim.below) {
                     (_, _, Some(bound)) => bound,
                     (case, metric, None) => get(
@@ -910,9 +960,9 @@ impl Scenario {
                     )?,
                 };
                 Some(ClaimResult {
-                    claim: claim.clone(),
                     values: (a, b),
                     holds: a < claim.factor * b,
+                    claim,
                 })
             })
             .collect()

@@ -7,12 +7,14 @@ use quell_validate::run::{run_all, scenario_files, Progress, RunConfig};
 use std::io::IsTerminal;
 use std::path::PathBuf;
 
-/// Run scenarios: CSVs, plots and the report.
+/// Run scenarios: CSVs, plots, the report (Markdown and self-contained HTML), optionally a
+/// JUnit file of the claims and assertions.
 #[derive(Debug, clap::Args)]
 #[command(after_help = "Examples:
   quell run                                   every thesis scenario (validate/scenarios)
   quell run my_loop.toml --out ci-results
   quell run validate/scenarios/conical_tank_4_3.toml --jobs 1
+  quell run my_loop.toml --junit ci-results/junit.xml --no-accuracy
 
 The output folder belongs to the run: one an earlier run wrote is emptied first, any other
 non-empty folder is refused unless --force. Progress goes to stderr: a bar on a terminal, a
@@ -36,6 +38,9 @@ pub struct Args {
     /// references of the cases claims are checked on).
     #[arg(long)]
     no_accuracy: bool,
+    /// Also write the verdict of every claim and assertion as a JUnit XML report.
+    #[arg(long, value_name = "FILE")]
+    junit: Option<PathBuf>,
 }
 
 struct Bar(ProgressBar);
@@ -103,6 +108,20 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
     } else {
         run_all(&config, &Lines)?
     };
+    if let Some(path) = &args.junit {
+        let seconds: Vec<(String, f64)> = summary
+            .timings
+            .iter()
+            .map(|(name, _, t)| (name.clone(), *t))
+            .collect();
+        let xml = quell_validate::junit::document(&summary.verdicts, &seconds);
+        std::fs::write(path, xml).map_err(|e| {
+            Failure::error(format!(
+                "{}: cannot write the JUnit report: {e}",
+                path.display()
+            ))
+        })?;
+    }
     if !quiet {
         eprintln!(
             "{} scenarios, {} cases in {:.1} s; claims: {} hold, {} documented as not reproduced, {} fail; report: {}",
@@ -122,12 +141,12 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
         Ok(())
     } else {
         Err(Failure::check(format!(
-            "{} claim{} do not hold:\n  {}",
+            "{} {} not hold:\n  {}",
             summary.claims_failed.len(),
             if summary.claims_failed.len() == 1 {
-                ""
+                "claim or assertion does"
             } else {
-                "s"
+                "claims or assertions do"
             },
             summary.claims_failed.join("\n  ")
         )))
