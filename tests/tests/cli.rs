@@ -482,8 +482,10 @@ fn assertions_gate_the_run_and_the_junit_file_names_value_and_bound() {
             _ => {}
         }
     }
-    // Five assertions, one of them on each of the three cases.
-    assert_eq!(cases.len(), 7, "{cases:?}");
+    // Five assertions, one of them on each of the three cases, and each case's implicit
+    // "runs without FMU error".
+    assert_eq!(cases.len(), 10, "{cases:?}");
+    assert!(cases.iter().any(|c| c == "maadc runs without FMU error"));
     assert!(cases
         .iter()
         .any(|c| c == "MAADC's overshoot is at least 0.1 (it is detuned here)"));
@@ -503,4 +505,56 @@ fn assertions_gate_the_run_and_the_junit_file_names_value_and_bound() {
         &html[..html.len().min(400)]
     );
     assert!(html.contains("<table>"));
+}
+
+#[test]
+fn a_run_that_fails_in_an_fmu_fails_its_assertion_and_the_other_scenarios_go_on() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let text = std::fs::read_to_string(root().join("tests/scenarios/assertions_short.toml"))
+        .unwrap()
+        .replacen(
+            "\n[[assertions]]\n",
+            "\n[[cases]]\nname = \"broken\"\nlabel = \"overflowing disturbance\"\nsignals = { \"plant.d1\" = { type = \"step\", time = 1.0, after = 1e308 } }\n\n[[assertions]]\n",
+            1,
+        );
+    std::fs::create_dir_all(d.join("in")).unwrap();
+    std::fs::write(d.join("in/a.toml"), text).unwrap();
+    std::fs::copy(
+        root().join("tests/scenarios/closed_loop_short.toml"),
+        d.join("in/b.toml"),
+    )
+    .unwrap();
+    let fmus = root().join("target/fmus");
+    let o = run_in(
+        d,
+        &[
+            "run",
+            "in",
+            "--fmus",
+            fmus.to_str().unwrap(),
+            "--out",
+            "out",
+            "--no-accuracy",
+            "--junit",
+            "junit.xml",
+        ],
+    );
+    assert_fails(
+        &o,
+        1,
+        &["broken runs without FMU error", "numerical failure"],
+    );
+    let report = std::fs::read_to_string(d.join("out/report.md")).unwrap();
+    assert!(report.contains("Not every run completed"), "{report}");
+    // The other scenario is reported in full.
+    assert!(
+        report.contains("Conical tank closed loop, 20 s (cross-check)")
+            && report.contains("| IMC |")
+    );
+    let junit = std::fs::read_to_string(d.join("junit.xml")).unwrap();
+    assert!(
+        junit.contains("name=\"broken runs without FMU error\">\n      <failure"),
+        "{junit}"
+    );
 }

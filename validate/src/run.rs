@@ -12,6 +12,7 @@
 //! `<case>.partial.csv`.
 
 use crate::import::Fmu;
+use crate::master::MasterError;
 use crate::report;
 use crate::scenario::{CaseResult, RunOptions, Scenario, ScenarioError};
 use rayon::prelude::*;
@@ -421,6 +422,75 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
     let mut summary = Summary::default();
     let mut text = String::from("# Quell validation report\n\nEvery thesis case study co-simulated by the Quell harness with the packaged FMUs. Tables give the metrics of each case; claims are the thesis's statements checked on our numbers.\n\n");
     for (si, s) in scenarios.iter().enumerate() {
+        // Every run of a scenario must complete without an FMU error: the implicit
+        // assertion of each case. A scenario with a failed run reports the failures (exit 1)
+        // instead of tables and claims built on missing runs; the others go on.
+        let mine: Vec<Result<Produced, ScenarioError>> = (0..per_scenario[si])
+            .filter_map(|_| results.next())
+            .collect();
+        let mut failed = Vec::new();
+        for (t, r) in tasks.iter().filter(|t| t.scenario() == si).zip(&mine) {
+            let what = match t {
+                Task::Case { case, .. } => s.cases[*case].name.clone(),
+                Task::Sweep {
+                    sweep, case, omega, ..
+                } => format!(
+                    "{} in sweep {} at ω = {} rad/s",
+                    s.sweeps[*sweep].cases[*case],
+                    s.sweeps[*sweep].name,
+                    s.sweeps[*sweep].omegas[*omega]
+                ),
+                Task::Refined { case, divisor, .. } => {
+                    format!("{} at h/{divisor}", s.cases[*case].name)
+                }
+                Task::Reference { .. } => continue,
+            };
+            let verdict = |holds: bool, comparison: String| crate::junit::Verdict {
+                scenario: s.name.clone(),
+                text: format!("{what} runs without FMU error"),
+                comparison,
+                holds,
+                expected: true,
+                note: None,
+            };
+            match r {
+                Err(ScenarioError::Run(_, _, e)) if matches!(**e, MasterError::Call { .. }) => {
+                    summary.verdicts.push(verdict(false, e.to_string()));
+                    summary
+                        .claims_failed
+                        .push(format!("{}: {what} runs without FMU error: {e}", s.name));
+                    failed.push(format!("- {what}: {e}"));
+                }
+                Err(_) => {}
+                Ok(_) if matches!(t, Task::Case { .. }) => {
+                    summary.verdicts.push(verdict(true, "completed".into()))
+                }
+                Ok(_) => {}
+            }
+        }
+        // Bad input (settings, values, names) and unwritable results stay errors (exit 2).
+        let fmu_failure = |e: &ScenarioError| matches!(e, ScenarioError::Run(_, _, m) if matches!(**m, MasterError::Call { .. }));
+        if mine.iter().any(|r| matches!(r, Err(e) if !fmu_failure(e))) {
+            let e = mine
+                .into_iter()
+                .find_map(|r| r.err().filter(|e| !fmu_failure(e)))
+                .expect("found above");
+            return Err(e.into());
+        }
+        if !failed.is_empty() {
+            let _ = std::fmt::Write::write_fmt(
+                &mut text,
+                format_args!(
+                    "## {}\n\nNot every run completed, so no tables or claims are reported:\n\n{}\n\n",
+                    s.title,
+                    failed.join("\n")
+                ),
+            );
+            summary.scenarios += 1;
+            summary.cases += per_scenario[si];
+            continue;
+        }
+        let mut results = mine.into_iter();
         let run = |p: Produced| match p {
             Produced::Run(r) => r,
             _ => unreachable!("tasks and results are in the same order"),

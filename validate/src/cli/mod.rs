@@ -1,7 +1,8 @@
 //! The `quell` command line: one binary, one subcommand per job, built on clap.
 //!
-//! Exit codes: 0 success; 1 a claim, an assertion or a check failed; 2 an error (bad input,
-//! a failed simulation, a usage error).
+//! Exit codes: 0 success; 1 a claim, an assertion or a check failed (in `run`, also a case
+//! whose FMU failed); 2 an error (bad input, a failed simulation in `case` or `simulate`, a
+//! usage error).
 
 mod case;
 mod inspect;
@@ -12,7 +13,7 @@ mod simulate;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
-const EXIT_CODES: &str = "Exit codes: 0 success, 1 a claim, assertion or check failed, 2 error (bad input, failed simulation, usage).";
+const EXIT_CODES: &str = "Exit codes: 0 success, 1 a claim, assertion or check failed (in `run`, also a case whose FMU failed: every case asserts it runs), 2 error (bad input, a failed simulation in `case` or `simulate`, usage).";
 
 /// Disturbance-rejecting model-based controllers as FMI 2.0 Co-Simulation FMUs, and the
 /// co-simulation harness that proves them.
