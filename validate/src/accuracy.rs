@@ -12,6 +12,10 @@ use std::fmt::Write;
 /// The metric kinds whose accuracy is reported.
 pub const KINDS: [&str; 3] = ["iae", "ise", "rmse"];
 
+/// A metric whose value moves by less than this fraction from h to h/2 has converged; no
+/// order is read from it.
+pub const CONVERGED: f64 = 2e-6;
+
 /// The agreement the default step must reach with the reference: 0.1 %.
 pub const TARGET: f64 = 1e-3;
 
@@ -130,7 +134,8 @@ pub fn rows(scenario: &Scenario, cases: &[CaseAccuracy]) -> Vec<Row> {
 }
 
 /// Observed orders log2(|m(h) − m(h/2)| / |m(h/2) − m(h/4)|) of the case that has an h/4
-/// run, by metric (its IAE).
+/// run, by metric (its IAE); NaN where the metric moved by less than [`CONVERGED`] from h to
+/// h/2.
 pub fn observed_orders(scenario: &Scenario, cases: &[CaseAccuracy]) -> Vec<(String, String, f64)> {
     let mut out = Vec::new();
     for c in cases {
@@ -146,7 +151,11 @@ pub fn observed_orders(scenario: &Scenario, cases: &[CaseAccuracy]) -> Vec<(Stri
                 continue;
             };
             let (d1, d2) = ((a - b).abs(), (b - q).abs());
-            if d1 > 0.0 && d2 > 0.0 {
+            if d1 <= CONVERGED * a.abs() {
+                // The step error is below what the order could be read from (the metric's
+                // own quadrature and rounding): reported as converged, NaN here.
+                out.push((c.case.clone(), m.name.clone(), f64::NAN));
+            } else if d2 > 0.0 {
                 out.push((c.case.clone(), m.name.clone(), (d1 / d2).log2()));
             }
         }
@@ -262,7 +271,13 @@ pub fn section(
     if !orders.is_empty() {
         let text: Vec<String> = orders
             .iter()
-            .map(|(case, metric, p)| format!("{case} {metric}.iae: {p:.2}"))
+            .map(|(case, metric, p)| {
+                if p.is_nan() {
+                    format!("{case} {metric}.iae: converged (h to h/2 below 2e-6)")
+                } else {
+                    format!("{case} {metric}.iae: {p:.2}")
+                }
+            })
             .collect();
         let _ = writeln!(
             s,
