@@ -22,6 +22,7 @@ pub mod imc;
 pub mod mimo_imc;
 pub mod network;
 pub mod nonlinear;
+pub mod ode_loop;
 pub mod persist;
 pub mod propagate;
 pub mod roots;

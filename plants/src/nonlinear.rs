@@ -372,3 +372,74 @@ impl Model for NonlinearPlant {
 
     quell_fmu::persist_via!(state);
 }
+
+/// The plant as a block of a continuous-time loop: inputs [u, d_u, d_y, n], outputs
+/// [y, y_measured, x]; ẋ = f(x) + Σ g_j(x)(u_j + d_j), y = h(x) + d_y.
+struct PlantBlock {
+    model: Builtin,
+    x0: Vec<f64>,
+    m: usize,
+    p: usize,
+}
+
+impl quell_control::ode_loop::Block for PlantBlock {
+    fn states(&self) -> usize {
+        self.x0.len()
+    }
+    fn inputs(&self) -> usize {
+        2 * self.m + 2 * self.p
+    }
+    fn outputs(&self) -> usize {
+        2 * self.p + self.x0.len()
+    }
+    fn initial(&self) -> Vec<f64> {
+        self.x0.clone()
+    }
+    fn outputs_at(&self, x: &[f64], u: &[f64], y: &mut [f64]) {
+        let (m, p) = (self.m, self.p);
+        for (i, h) in self.model.h(x).iter().enumerate() {
+            y[i] = h + u[2 * m + i];
+            y[p + i] = y[i] + u[2 * m + p + i];
+        }
+        y[2 * p..].copy_from_slice(x);
+    }
+    fn derivative(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
+        let v: quell_control::nonlinear::Values<f64> =
+            (0..self.m).map(|j| u[j] + u[self.m + j]).collect();
+        dx.copy_from_slice(&self.model.derivative(x, &v));
+    }
+    fn feedthrough(&self, output: usize, input: usize) -> bool {
+        let (m, p) = (self.m, self.p);
+        match output {
+            o if o < p => input == 2 * m + o,
+            o if o < 2 * p => input == 2 * m + (o - p) || input == 2 * m + p + (o - p),
+            _ => false,
+        }
+    }
+}
+
+impl NonlinearPlant {
+    /// The plant as a continuous-time block from its current state, with the value
+    /// references of its ports.
+    pub fn ode_block(&self) -> quell_control::ode_loop::Labeled {
+        let (m, p, n) = (self.v.len(), self.model.outputs().len(), self.state.x.len());
+        let range = |base: u32, k: usize| (0..k as u32).map(move |j| base + j);
+        quell_control::ode_loop::Labeled {
+            block: Box::new(PlantBlock {
+                model: self.model.clone(),
+                x0: self.state.x.clone(),
+                m,
+                p,
+            }),
+            inputs: range(vr::INPUT, m)
+                .chain(range(vr::INPUT_DISTURBANCE, m))
+                .chain(range(vr::OUTPUT_DISTURBANCE, p))
+                .chain(range(vr::NOISE, p))
+                .collect(),
+            outputs: range(vr::OUTPUT, p)
+                .chain(range(vr::MEASURED, p))
+                .chain(range(vr::STATE, n))
+                .collect(),
+        }
+    }
+}

@@ -71,3 +71,33 @@ fn conical_tank_reference_is_the_limit_of_the_co_simulation_and_meets_the_defaul
         }
     }
 }
+
+#[test]
+fn the_nonlinear_maadc_loop_reference_is_the_limit_of_the_co_simulation() {
+    // §9.4 case (i): the CSTR with +50 % D_a and β, −50 % B and γ under the MAADC, both
+    // nonlinear, integrated as one ODE; the co-simulation converges to it as h halves.
+    let s = load("cstr_9_4.toml");
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let c = s.case("maadc_i").unwrap();
+    let r = &reference_metrics(&s, c, &fmus).unwrap()["case_i"];
+    let run = |k: f64| {
+        s.run_case(c, &fmus, &RunOptions::at(s.step / k))
+            .unwrap()
+            .metrics["case_i"]
+    };
+    let (h2, h4) = (run(2.0), run(4.0));
+    for (kind, reference, half, quarter) in [
+        ("iae", r.iae, h2.iae, h4.iae),
+        ("ise", r.ise, h2.ise, h4.ise),
+    ] {
+        // The observed order here is 1.76, not 2 (the nonlinear FMUs' internal tolerances):
+        // the extrapolation with p = 2 leaves a residue of a few 1e-5; 1e-4 still tells the
+        // reference from any step's value (0.27076 at h, 0.27100 at h/2).
+        let limit = richardson(half, quarter);
+        assert!(
+            (limit / reference - 1.0).abs() < 1e-4,
+            "{kind}: reference {reference}, co-simulation limit {limit}"
+        );
+        assert!((half / reference - 1.0).abs() > 2.0 * (limit / reference - 1.0).abs());
+    }
+}

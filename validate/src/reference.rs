@@ -9,8 +9,10 @@
 //! of the co-simulation at its step: holding or ramping inputs over a step, internal
 //! substeps, sampling of the metrics.
 //!
-//! Linear FMU kinds give blocks; a case with a nonlinear FMU has no reference
-//! ([`ReferenceError::Unsupported`] names the FMU).
+//! Linear FMU kinds give linear blocks with dead times; the nonlinear plants, the nonlinear
+//! IMC/MAADC and the observer DOB give ODE blocks ([`quell_control::ode_loop`]), joined and
+//! integrated the same way. The DOBs on measured states have no continuous form yet, and a
+//! loop does not mix the two kinds ([`ReferenceError::Unsupported`] names the FMU).
 
 use crate::import::Fmu;
 use crate::master::Value;
@@ -56,14 +58,35 @@ fn family_of(fmu: &Fmu) -> Result<Option<(quell_spec::Family, String)>, String> 
     Ok(Some((family, text)))
 }
 
+/// The continuous-time form of one FMU: a linear block (with dead times) or an ODE block.
+enum Form {
+    Lti(Box<Labeled>),
+    Ode(quell_control::ode_loop::Labeled),
+}
+
+impl Form {
+    fn inputs(&self) -> &[u32] {
+        match self {
+            Form::Lti(l) => &l.inputs,
+            Form::Ode(l) => &l.inputs,
+        }
+    }
+    fn outputs(&self) -> &[u32] {
+        match self {
+            Form::Lti(l) => &l.outputs,
+            Form::Ode(l) => &l.outputs,
+        }
+    }
+}
+
 /// Builds `M` in process from `fmu`'s resources with `parameters`, initializes it at `start`
 /// and returns its continuous form and the current values of the block's input labels.
 fn labeled_as<M: Model>(
     fmu: &Fmu,
     parameters: &[(String, Value)],
     start: f64,
-    continuous: impl Fn(&M) -> Result<Labeled, String>,
-) -> Result<(Labeled, Vec<f64>), String> {
+    continuous: impl Fn(&M) -> Result<Form, String>,
+) -> Result<(Form, Vec<f64>), String> {
     let logged = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
     let sink = logged.clone();
     let logger = Box::new(move |_: Status, _: &str, message: &str| {
@@ -117,8 +140,8 @@ fn labeled_as<M: Model>(
     }
     let model = inst.model().ok_or("no model after initialization")?;
     let labeled = continuous(model)?;
-    let mut values = vec![0.0; labeled.inputs.len()];
-    if inst.get_real(&labeled.inputs, &mut values) != Status::Ok {
+    let mut values = vec![0.0; labeled.inputs().len()];
+    if inst.get_real(labeled.inputs(), &mut values) != Status::Ok {
         return Err(fail("reading the inputs", &logged));
     }
     Ok((labeled, values))
@@ -129,50 +152,56 @@ fn labeled(
     fmu: &Fmu,
     parameters: &[(String, Value)],
     start: f64,
-) -> Result<(Labeled, Vec<f64>), String> {
+) -> Result<(Form, Vec<f64>), String> {
     use quell_spec::Family;
     let name = fmu.description.model_name.as_str();
     match family_of(fmu)? {
-        None if name == "FopdtImcMdob" => labeled_as::<quell_controllers::FopdtImcMdob>(
-            fmu,
-            parameters,
-            start,
-            quell_controllers::FopdtImcMdob::continuous,
-        ),
-        None if name == "FopdtPlant" => labeled_as::<quell_plants::FopdtPlantFmu>(
-            fmu,
-            parameters,
-            start,
-            quell_plants::FopdtPlantFmu::continuous,
-        ),
+        None if name == "FopdtImcMdob" => {
+            labeled_as::<quell_controllers::FopdtImcMdob>(fmu, parameters, start, |m| {
+                quell_controllers::FopdtImcMdob::continuous(m).map(|l| Form::Lti(Box::new(l)))
+            })
+        }
+        None if name == "FopdtPlant" => {
+            labeled_as::<quell_plants::FopdtPlantFmu>(fmu, parameters, start, |m| {
+                quell_plants::FopdtPlantFmu::continuous(m).map(|l| Form::Lti(Box::new(l)))
+            })
+        }
         None => Err("not a Quell FMU (no spec and not a built-in model)".into()),
         Some((family, _)) => match family {
-            Family::SisoController => labeled_as::<quell_controllers::SisoSpecController>(
-                fmu,
-                parameters,
-                start,
-                quell_controllers::SisoSpecController::continuous,
-            ),
-            Family::MimoController => labeled_as::<quell_controllers::MimoSpecController>(
-                fmu,
-                parameters,
-                start,
-                quell_controllers::MimoSpecController::continuous,
-            ),
-            Family::SisoPlant => labeled_as::<quell_plants::SisoSpecPlant>(
-                fmu,
-                parameters,
-                start,
-                quell_plants::SisoSpecPlant::continuous,
-            ),
-            Family::MimoPlant => labeled_as::<quell_plants::MimoSpecPlant>(
-                fmu,
-                parameters,
-                start,
-                quell_plants::MimoSpecPlant::continuous,
-            ),
-            Family::NonlinearController | Family::NonlinearPlant => {
-                Err("nonlinear models have no continuous-time block here".into())
+            Family::SisoController => {
+                labeled_as::<quell_controllers::SisoSpecController>(fmu, parameters, start, |m| {
+                    quell_controllers::SisoSpecController::continuous(m)
+                        .map(|l| Form::Lti(Box::new(l)))
+                })
+            }
+            Family::MimoController => {
+                labeled_as::<quell_controllers::MimoSpecController>(fmu, parameters, start, |m| {
+                    quell_controllers::MimoSpecController::continuous(m)
+                        .map(|l| Form::Lti(Box::new(l)))
+                })
+            }
+            Family::SisoPlant => {
+                labeled_as::<quell_plants::SisoSpecPlant>(fmu, parameters, start, |m| {
+                    quell_plants::SisoSpecPlant::continuous(m).map(|l| Form::Lti(Box::new(l)))
+                })
+            }
+            Family::MimoPlant => {
+                labeled_as::<quell_plants::MimoSpecPlant>(fmu, parameters, start, |m| {
+                    quell_plants::MimoSpecPlant::continuous(m).map(|l| Form::Lti(Box::new(l)))
+                })
+            }
+            Family::NonlinearController => {
+                labeled_as::<quell_controllers::NonlinearSpecController>(
+                    fmu,
+                    parameters,
+                    start,
+                    |m| m.ode_block().map(Form::Ode),
+                )
+            }
+            Family::NonlinearPlant => {
+                labeled_as::<quell_plants::NonlinearPlant>(fmu, parameters, start, |m| {
+                    Ok(Form::Ode(m.ode_block()))
+                })
             }
         },
     }
@@ -247,7 +276,7 @@ pub fn reference_metrics(
             .variable(var)
             .filter(|v| v.real.is_some())
             .ok_or_else(|| ReferenceError::Invalid(format!("{q} is not a Real variable")))?;
-        let labels = if output { &l.outputs } else { &l.inputs };
+        let labels = if output { l.outputs() } else { l.inputs() };
         labels
             .iter()
             .position(|vr| *vr == v.value_reference)
@@ -292,10 +321,23 @@ pub fn reference_metrics(
         probes.push(probe(&m.signal)?);
         probes.push(probe(&m.reference)?);
     }
-    let lp = Loop {
-        blocks: blocks.into_iter().map(|(_, _, l, _)| l.block).collect(),
-        feeds,
-    };
+    let ode = blocks.iter().any(|(_, _, l, _)| matches!(l, Form::Ode(_)));
+    if ode {
+        if let Some((name, ..)) = blocks.iter().find(|(_, _, l, _)| matches!(l, Form::Lti(_))) {
+            return Err(ReferenceError::Unsupported(
+                name.clone(),
+                "a loop of linear and nonlinear blocks has no joined form here".into(),
+            ));
+        }
+    }
+    let mut lti = Vec::new();
+    let mut odes = Vec::new();
+    for (_, _, l, _) in blocks {
+        match l {
+            Form::Lti(l) => lti.push(l.block),
+            Form::Ode(l) => odes.push(l.block),
+        }
+    }
     let mut breakpoints = Vec::new();
     for (_, s) in &signal_list {
         s.breakpoints(scenario.start, scenario.stop, &mut breakpoints);
@@ -334,14 +376,30 @@ pub fn reference_metrics(
             to: *to,
         })
         .collect();
-    let run = continuous::simulate_with(
-        &lp,
-        &evaluate,
-        &breakpoints,
-        &probes,
-        &quadratures,
-        &settings,
-    )
+    let run = if ode {
+        let lp = quell_control::ode_loop::OdeLoop {
+            blocks: odes,
+            feeds,
+        };
+        quell_control::ode_loop::simulate(
+            &lp,
+            &evaluate,
+            &breakpoints,
+            &probes,
+            &quadratures,
+            &settings,
+        )
+    } else {
+        let lp = Loop { blocks: lti, feeds };
+        continuous::simulate_with(
+            &lp,
+            &evaluate,
+            &breakpoints,
+            &probes,
+            &quadratures,
+            &settings,
+        )
+    }
     .map_err(|e| ReferenceError::Run(e.to_string()))?;
     let samples = run.samples;
     let mut out = BTreeMap::new();

@@ -495,3 +495,38 @@ impl<M> Persist for ObserverDob<M> {
         Ok(())
     }
 }
+
+/// The observer DOB as a block of a continuous-time loop ([`crate::ode_loop`]): inputs
+/// [y, u], outputs [D̂, z], the state as it runs, started as the FMU starts (filters at rest
+/// on the first instant's signals).
+impl<M: ControlAffine + Clone> crate::ode_loop::Block for ObserverDob<M> {
+    fn states(&self) -> usize {
+        self.state.len()
+    }
+    fn inputs(&self) -> usize {
+        2
+    }
+    fn outputs(&self) -> usize {
+        1 + self.n
+    }
+    fn initial(&self) -> Vec<f64> {
+        self.state.clone()
+    }
+    fn start(&self, x: &mut [f64], u: &[f64]) {
+        let mut c = self.clone();
+        c.state.copy_from_slice(x);
+        ObserverDob::start(&mut c, u[0], u[1]);
+        x.copy_from_slice(&c.state);
+    }
+    fn outputs_at(&self, x: &[f64], u: &[f64], y: &mut [f64]) {
+        let (n, r) = (self.n, self.relative_degree);
+        y[0] = self.v_hat(x, u[0]) - x[n + 2 * r - 1];
+        y[1..].copy_from_slice(&x[..n]);
+    }
+    fn derivative(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
+        self.field(x, u[0], u[1], dx);
+    }
+    fn feedthrough(&self, output: usize, input: usize) -> bool {
+        output == 0 && input == 0
+    }
+}

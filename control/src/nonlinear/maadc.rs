@@ -458,3 +458,37 @@ impl<M: ControlAffine + Clone> Persist for NonlinearMaadc<M> {
         Ok(())
     }
 }
+
+/// The controller as a block of a continuous-time loop ([`crate::ode_loop`]): inputs
+/// [setpoint, y], outputs [u, D̂, u_c, ŷ], the state as it runs, started as the FMU starts
+/// (filters at rest on the first instant's signals).
+impl<M: ControlAffine + Clone> crate::ode_loop::Block for NonlinearMaadc<M> {
+    fn states(&self) -> usize {
+        self.state.len()
+    }
+    fn inputs(&self) -> usize {
+        2
+    }
+    fn outputs(&self) -> usize {
+        4
+    }
+    fn initial(&self) -> Vec<f64> {
+        self.state.clone()
+    }
+    fn start(&self, x: &mut [f64], u: &[f64]) {
+        let mut c = self.clone();
+        c.state.copy_from_slice(x);
+        NonlinearMaadc::start(&mut c, u[0], u[1]);
+        x.copy_from_slice(&c.state);
+    }
+    fn outputs_at(&self, x: &[f64], u: &[f64], y: &mut [f64]) {
+        let o = self.signals(x, u[0], u[1]);
+        y.copy_from_slice(&[o.u, o.d_hat, o.u_c, o.y_model]);
+    }
+    fn derivative(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
+        self.field(x, u[0], u[1], dx);
+    }
+    fn feedthrough(&self, output: usize, _input: usize) -> bool {
+        output != 3
+    }
+}

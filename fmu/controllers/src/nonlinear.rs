@@ -689,3 +689,29 @@ impl Model for NonlinearSpecController {
 
     quell_fmu::persist_via!(state);
 }
+
+impl NonlinearSpecController {
+    /// The controller or observer as a continuous-time block from its current state, with
+    /// the value references of its ports (the MAADC and the observer DOB; the DOBs on
+    /// measured states have no such form here).
+    pub fn ode_block(&self) -> Result<quell_control::ode_loop::Labeled, String> {
+        use quell_control::ode_loop::Labeled;
+        match &self.state.runtime {
+            Runtime::Maadc(c) => Ok(Labeled {
+                block: Box::new(c.clone()),
+                inputs: vec![vr::SETPOINT, vr::OUTPUT],
+                outputs: vec![vr::INPUT, vr::ESTIMATE, vr::U_C, vr::Y_MODEL],
+            }),
+            Runtime::Observer(o) => Ok(Labeled {
+                block: Box::new(o.clone()),
+                inputs: vec![vr::OUTPUT, vr::INPUT],
+                outputs: std::iter::once(vr::ESTIMATE)
+                    .chain((0..self.states as u32).map(|k| vr::STATE + k))
+                    .collect(),
+            }),
+            Runtime::StateDob(..) | Runtime::Chen(_) => {
+                Err("the DOBs on measured states have no continuous-time block here".into())
+            }
+        }
+    }
+}
