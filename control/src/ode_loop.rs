@@ -272,6 +272,42 @@ pub fn simulate(
     Ok(Run { samples, integrals })
 }
 
+/// A block with `extra` more inputs that it does not read (an FMU input its equations do not
+/// use, such as a measured output an observer of measured states ignores).
+pub struct WithUnused {
+    /// The block.
+    pub inner: Box<dyn Block>,
+    /// Trailing inputs ignored.
+    pub extra: usize,
+}
+
+impl Block for WithUnused {
+    fn states(&self) -> usize {
+        self.inner.states()
+    }
+    fn inputs(&self) -> usize {
+        self.inner.inputs() + self.extra
+    }
+    fn outputs(&self) -> usize {
+        self.inner.outputs()
+    }
+    fn initial(&self) -> Vec<f64> {
+        self.inner.initial()
+    }
+    fn start(&self, x: &mut [f64], u: &[f64]) {
+        self.inner.start(x, &u[..self.inner.inputs()]);
+    }
+    fn outputs_at(&self, x: &[f64], u: &[f64], y: &mut [f64]) {
+        self.inner.outputs_at(x, &u[..self.inner.inputs()], y);
+    }
+    fn derivative(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
+        self.inner.derivative(x, &u[..self.inner.inputs()], dx);
+    }
+    fn feedthrough(&self, output: usize, input: usize) -> bool {
+        input < self.inner.inputs() && self.inner.feedthrough(output, input)
+    }
+}
+
 /// A block with the value references of its inputs and outputs in the FMU it stands for.
 pub struct Labeled {
     /// The block.

@@ -9,10 +9,9 @@
 //! of the co-simulation at its step: holding or ramping inputs over a step, internal
 //! substeps, sampling of the metrics.
 //!
-//! Linear FMU kinds give linear blocks with dead times; the nonlinear plants, the nonlinear
-//! IMC/MAADC and the observer DOB give ODE blocks ([`quell_control::ode_loop`]), joined and
-//! integrated the same way. The DOBs on measured states have no continuous form yet, and a
-//! loop does not mix the two kinds ([`ReferenceError::Unsupported`] names the FMU).
+//! Linear FMU kinds give linear blocks with dead times; the nonlinear plants, controllers and
+//! observers give ODE blocks ([`quell_control::ode_loop`]), joined and integrated the same
+//! way. A loop does not mix the two kinds ([`ReferenceError::Unsupported`] names the FMU).
 
 use crate::import::Fmu;
 use crate::master::Value;

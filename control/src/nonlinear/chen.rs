@@ -153,3 +153,47 @@ impl<M> Persist for ChenObserver<M> {
         Ok(())
     }
 }
+
+impl<M: ControlAffine + Clone> ChenObserver<M> {
+    /// ż for the state `z` at the measured state `x` with input `u`.
+    fn rate(&self, z: &[f64], x: &[f64], u: f64) -> Vector2<f64> {
+        let w = self.omega;
+        let b = lie_g_lie_f(&self.model, x, 0, 0, 0);
+        let y = self.model.h(x)[0];
+        let p = Vector2::new(self.k[0] * y, self.k[1] * y);
+        let a = Matrix2::new(0.0, w, -w, 0.0);
+        let m = Matrix2::new(-b * self.k[0], w, -w - b * self.k[1], 0.0);
+        let forcing = a * p
+            - Vector2::new(self.k[0], self.k[1]) * (b * p[0] + lie_f(&self.model, x, 0, 1) + b * u);
+        m * Vector2::new(z[0], z[1]) + forcing
+    }
+}
+
+/// The observer as a block of a continuous-time loop ([`crate::ode_loop`]): inputs
+/// [x (measured states), u], output [D̂].
+impl<M: ControlAffine + Clone> crate::ode_loop::Block for ChenObserver<M> {
+    fn states(&self) -> usize {
+        2
+    }
+    fn inputs(&self) -> usize {
+        self.model.states().len() + 1
+    }
+    fn outputs(&self) -> usize {
+        1
+    }
+    fn initial(&self) -> Vec<f64> {
+        self.z.to_vec()
+    }
+    fn outputs_at(&self, z: &[f64], u: &[f64], y: &mut [f64]) {
+        let n = u.len() - 1;
+        y[0] = z[0] + self.k[0] * self.model.h(&u[..n])[0];
+    }
+    fn derivative(&self, z: &[f64], u: &[f64], dz: &mut [f64]) {
+        let n = u.len() - 1;
+        let r = self.rate(z, &u[..n], u[n]);
+        dz.copy_from_slice(&[r[0], r[1]]);
+    }
+    fn feedthrough(&self, _output: usize, input: usize) -> bool {
+        input < self.model.states().len()
+    }
+}

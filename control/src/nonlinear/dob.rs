@@ -530,3 +530,78 @@ impl<M: ControlAffine + Clone> crate::ode_loop::Block for ObserverDob<M> {
         output == 0 && input == 0
     }
 }
+
+/// The DOB on measured states as a block of a continuous-time loop ([`crate::ode_loop`]):
+/// the filters in continuous time, ż = A z + B w, with w = [y; L_f^r h(x); u] from the
+/// inputs [y (p), x (n), u (m)]; output D̂ (m). Started as the FMU starts: the filters at
+/// rest on the first instant's signals.
+pub struct StateDobBlock<M> {
+    dob: StateDob<M>,
+    system: crate::statespace::StateSpace,
+    x0: Vec<f64>,
+    states: usize,
+}
+
+impl<M: ControlAffine + Clone> StateDob<M> {
+    /// This DOB as a continuous-time block from its current filter state (`states`: the
+    /// model's state dimension n).
+    pub fn block(&self, states: usize) -> StateDobBlock<M> {
+        let (system, x0, _) = self.filters.continuous(0, Vec::new());
+        StateDobBlock {
+            dob: self.clone(),
+            system,
+            x0,
+            states,
+        }
+    }
+}
+
+impl<M: ControlAffine + Clone> StateDobBlock<M> {
+    fn split<'a>(&self, u: &'a [f64]) -> (&'a [f64], &'a [f64], &'a [f64]) {
+        let p = self.dob.relative_degree.len();
+        (&u[..p], &u[p..p + self.states], &u[p + self.states..])
+    }
+}
+
+impl<M: ControlAffine + Clone> crate::ode_loop::Block for StateDobBlock<M> {
+    fn states(&self) -> usize {
+        self.x0.len()
+    }
+    fn inputs(&self) -> usize {
+        2 * self.dob.relative_degree.len() + self.states
+    }
+    fn outputs(&self) -> usize {
+        self.dob.relative_degree.len()
+    }
+    fn initial(&self) -> Vec<f64> {
+        self.x0.clone()
+    }
+    fn start(&self, z: &mut [f64], u: &[f64]) {
+        let (y, x, uu) = self.split(u);
+        let w = nalgebra::DVector::from_column_slice(&self.dob.external(y, x, uu));
+        let s = &self.system;
+        if let Some(rest) = s.a.clone().lu().solve(&(-(&s.b * w))) {
+            z.copy_from_slice(rest.as_slice());
+        }
+    }
+    fn outputs_at(&self, z: &[f64], u: &[f64], out: &mut [f64]) {
+        let (y, x, uu) = self.split(u);
+        let w = nalgebra::DVector::from_column_slice(&self.dob.external(y, x, uu));
+        let s = &self.system;
+        let filtered = &s.c * nalgebra::DVector::from_column_slice(z) + &s.d * w;
+        match self.dob.estimate_from_filters(x, filtered.as_slice()) {
+            Some(d) => out.copy_from_slice(&d),
+            None => out.iter_mut().for_each(|o| *o = f64::NAN),
+        }
+    }
+    fn derivative(&self, z: &[f64], u: &[f64], dz: &mut [f64]) {
+        let (y, x, uu) = self.split(u);
+        let w = nalgebra::DVector::from_column_slice(&self.dob.external(y, x, uu));
+        let s = &self.system;
+        let d = &s.a * nalgebra::DVector::from_column_slice(z) + &s.b * w;
+        dz.copy_from_slice(d.as_slice());
+    }
+    fn feedthrough(&self, _: usize, _: usize) -> bool {
+        true
+    }
+}

@@ -692,8 +692,7 @@ impl Model for NonlinearSpecController {
 
 impl NonlinearSpecController {
     /// The controller or observer as a continuous-time block from its current state, with
-    /// the value references of its ports (the MAADC and the observer DOB; the DOBs on
-    /// measured states have no such form here).
+    /// the value references of its ports.
     pub fn ode_block(&self) -> Result<quell_control::ode_loop::Labeled, String> {
         use quell_control::ode_loop::Labeled;
         match &self.state.runtime {
@@ -709,9 +708,28 @@ impl NonlinearSpecController {
                     .chain((0..self.states as u32).map(|k| vr::STATE + k))
                     .collect(),
             }),
-            Runtime::StateDob(..) | Runtime::Chen(_) => {
-                Err("the DOBs on measured states have no continuous-time block here".into())
-            }
+            Runtime::Chen(c) => Ok(Labeled {
+                // The measured output is an input of the FMU that the observer does not use.
+                block: Box::new(quell_control::ode_loop::WithUnused {
+                    inner: Box::new(c.clone()),
+                    extra: self.outputs,
+                }),
+                inputs: (0..self.states as u32)
+                    .map(|k| vr::STATE + k)
+                    .chain(std::iter::once(vr::INPUT))
+                    .chain((0..self.outputs as u32).map(|k| vr::OUTPUT + k))
+                    .collect(),
+                outputs: vec![vr::ESTIMATE],
+            }),
+            Runtime::StateDob(dob, _) => Ok(Labeled {
+                block: Box::new(dob.block(self.states)),
+                inputs: (0..self.outputs as u32)
+                    .map(|k| vr::OUTPUT + k)
+                    .chain((0..self.states as u32).map(|k| vr::STATE + k))
+                    .chain((0..self.inputs as u32).map(|k| vr::INPUT + k))
+                    .collect(),
+                outputs: (0..self.inputs as u32).map(|k| vr::ESTIMATE + k).collect(),
+            }),
         }
     }
 }
