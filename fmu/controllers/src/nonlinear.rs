@@ -654,7 +654,14 @@ impl Model for NonlinearSpecController {
                 x.clone()
             }
             Runtime::Chen(c) => {
-                c.step(h, &x, u[0]);
+                // With ramped inputs the observer's matrices are taken at the step's midpoint
+                // (the exponential midpoint rule, second order); held inputs are unchanged.
+                let mid: Small = x
+                    .iter()
+                    .enumerate()
+                    .map(|(k, v)| v + 0.5 * h * dx.get(k).copied().unwrap_or(0.0))
+                    .collect();
+                c.step(h, &mid, u[0] + 0.5 * h * du.first().copied().unwrap_or(0.0));
                 x.clone()
             }
             Runtime::Observer(o) => {
