@@ -763,12 +763,8 @@ impl Runner<'_> {
             return;
         }
         self.probes.product(&self.v, &mut self.probe_values);
-        for (k, q) in self.quadratures.iter().enumerate() {
-            let e = self.probe_values[q.reference] - self.probe_values[q.signal];
-            let inside = t >= q.from && t <= q.to;
-            dx[n + 2 * k] = if inside { e.abs() } else { 0.0 };
-            dx[n + 2 * k + 1] = if inside { e * e } else { 0.0 };
-        }
+        let values = &self.probe_values;
+        Quadrature::integrands(self.quadratures, t, |p| values[p], &mut dx[n..]);
     }
 
     /// Records what enters the lines at `t` and returns the probes (after [`Runner::fill`]).
@@ -790,12 +786,27 @@ impl Runner<'_> {
 /// Blocks in an order where every block comes after those feeding it through direct
 /// feedthrough; an algebraic loop is an error.
 fn evaluation_order(lp: &Loop) -> Result<Vec<usize>, ReferenceError> {
-    let n = lp.blocks.len();
+    feedthrough_order(
+        &lp.feeds,
+        |b| lp.blocks[b].outputs(),
+        |b, k, i| lp.blocks[b].feedthrough(k, i),
+    )
+}
+
+/// Blocks in an order where every block comes after those feeding it through direct
+/// feedthrough (`outputs(b)` outputs; `feedthrough(b, k, i)`: output k of block b depends on
+/// its input i at once); an algebraic loop is an error.
+pub(crate) fn feedthrough_order(
+    feeds: &[Vec<Feed>],
+    outputs: impl Fn(usize) -> usize,
+    feedthrough: impl Fn(usize, usize, usize) -> bool,
+) -> Result<Vec<usize>, ReferenceError> {
+    let n = feeds.len();
     // Block b needs block s first when an input of b fed by s reaches an output of b at once.
     let depends = |b: usize, s: usize| {
-        lp.feeds[b].iter().enumerate().any(|(i, f)| {
+        feeds[b].iter().enumerate().any(|(i, f)| {
             matches!(f, Feed::Block { block, .. } if *block == s)
-                && (0..lp.blocks[b].outputs()).any(|k| lp.blocks[b].feedthrough(k, i))
+                && (0..outputs(b)).any(|k| feedthrough(b, k, i))
         })
     };
     let mut order = Vec::with_capacity(n);
@@ -816,6 +827,85 @@ fn evaluation_order(lp: &Loop) -> Result<Vec<usize>, ReferenceError> {
         }
     }
     Ok(order)
+}
+
+/// The intervals a run is integrated over, one after the other: each ends at the next jump
+/// or quadrature window end and is at most `spacing` long.
+pub(crate) struct Intervals {
+    /// (time, is a jump), sorted.
+    ends: Vec<(f64, bool)>,
+    next: usize,
+    spacing: f64,
+    stop: f64,
+}
+
+impl Intervals {
+    /// Intervals over (start, stop] with `jumps` (those outside are ignored) and the ends of
+    /// the `quadratures`' windows inside (start, stop).
+    pub(crate) fn new(
+        jumps: &[f64],
+        quadratures: &[Quadrature],
+        start: f64,
+        stop: f64,
+        spacing: f64,
+    ) -> Self {
+        let mut ends: Vec<(f64, bool)> = jumps
+            .iter()
+            .filter(|t| **t > start && **t <= stop)
+            .map(|t| (*t, true))
+            .chain(
+                quadratures
+                    .iter()
+                    .flat_map(|q| [q.from, q.to])
+                    .filter(|t| *t > start && *t < stop)
+                    .map(|t| (t, false)),
+            )
+            .collect();
+        ends.sort_by(|a, b| a.0.total_cmp(&b.0).then(b.1.cmp(&a.1)));
+        // A window end at a jump is that jump.
+        ends.dedup_by(|later, earlier| later.0 == earlier.0);
+        Self {
+            ends,
+            next: 0,
+            spacing,
+            stop,
+        }
+    }
+
+    /// The end of the interval that starts at `t`, and whether a jump is there (so the
+    /// left limit is to be recorded).
+    pub(crate) fn after(&mut self, t: f64) -> (f64, bool) {
+        while self.next < self.ends.len() && self.ends[self.next].0 <= t {
+            self.next += 1;
+        }
+        let boundary = self.ends.get(self.next).map_or(self.stop, |e| e.0);
+        let end = (t + self.spacing).min(boundary).min(self.stop);
+        let end = if boundary - end < 1e-9 * self.spacing {
+            boundary
+        } else {
+            end
+        };
+        let jump = self.ends.get(self.next).is_some_and(|e| e.0 == end && e.1);
+        (end, jump)
+    }
+}
+
+impl Quadrature {
+    /// The integrands (|e|, e²) of every quadrature at `t`, zero outside its window, with
+    /// e = probe(reference) − probe(signal); written pairwise into `out`.
+    pub(crate) fn integrands(
+        quadratures: &[Quadrature],
+        t: f64,
+        probe: impl Fn(usize) -> f64,
+        out: &mut [f64],
+    ) {
+        for (k, q) in quadratures.iter().enumerate() {
+            let e = probe(q.reference) - probe(q.signal);
+            let inside = t >= q.from && t <= q.to;
+            out[2 * k] = if inside { e.abs() } else { 0.0 };
+            out[2 * k + 1] = if inside { e * e } else { 0.0 };
+        }
+    }
 }
 
 /// Most discontinuity times tracked; beyond them (incommensurate dead times in a loop with
@@ -936,15 +1026,7 @@ pub fn simulate_with(
         .min(min_delay)
         .min(span);
     let jumps = discontinuities(lp, settings, breakpoints);
-    let window_ends: Vec<f64> = quadratures
-        .iter()
-        .flat_map(|q| [q.from, q.to])
-        .filter(|t| *t > settings.start && *t < settings.stop && !jumps.contains(t))
-        .collect();
-    // Window ends are interval ends (the integrand switches there) but not jumps.
-    let mut ends = [jumps.as_slice(), window_ends.as_slice()].concat();
-    ends.sort_by(f64::total_cmp);
-    ends.dedup();
+    let mut intervals = Intervals::new(&jumps, quadratures, settings.start, settings.stop, spacing);
     let signals = lp
         .feeds
         .iter()
@@ -1003,18 +1085,8 @@ pub fn simulate_with(
     });
     let mut integrator = Integrator::default();
     let mut suggestion = 0.0;
-    let mut next_jump = 0;
     while t < settings.stop {
-        while next_jump < ends.len() && ends[next_jump] <= t {
-            next_jump += 1;
-        }
-        let boundary = ends.get(next_jump).copied().unwrap_or(settings.stop);
-        let end = (t + spacing).min(boundary).min(settings.stop);
-        let end = if boundary - end < 1e-9 * spacing {
-            boundary
-        } else {
-            end
-        };
+        let (end, jump) = intervals.after(t);
         let last = end.next_down();
         let start = t;
         let stats = {
@@ -1030,7 +1102,7 @@ pub fn simulate_with(
         .map_err(|error| ReferenceError::Integration { t, error })?;
         suggestion = stats.last_step;
         t = end;
-        if ends.get(next_jump).is_some_and(|j| *j == end) && !window_ends.contains(&end) {
+        if jump {
             // The left limit: signals and delayed values just before the jump.
             r.fill(last, &x[..n]);
             let values = r.record(t);

@@ -8,7 +8,9 @@
 //! error integrals of the [`Quadrature`]s) is integrated by the adaptive Dormand-Prince 5(4)
 //! method, interval by interval between the signals' breakpoints.
 
-use crate::continuous::{Feed, Probe, Quadrature, ReferenceError, Run, Sample, Settings};
+use crate::continuous::{
+    Feed, Intervals, Probe, Quadrature, ReferenceError, Run, Sample, Settings,
+};
 use crate::nonlinear::integrate::Integrator;
 
 /// One block: ẋ = F(x, u), y = G(x, u).
@@ -81,7 +83,11 @@ impl<'a> Evaluator<'a> {
                 }
             }
         }
-        let order = order(lp)?;
+        let order = crate::continuous::feedthrough_order(
+            &lp.feeds,
+            |b| lp.blocks[b].outputs(),
+            |b, k, i| lp.blocks[b].feedthrough(k, i),
+        )?;
         let mut offsets = vec![0];
         for b in &lp.blocks {
             offsets.push(offsets.last().copied().unwrap_or(0) + b.states());
@@ -146,35 +152,6 @@ impl<'a> Evaluator<'a> {
     }
 }
 
-/// Blocks in an order where each comes after those feeding it through direct feedthrough.
-fn order(lp: &OdeLoop) -> Result<Vec<usize>, ReferenceError> {
-    let n = lp.blocks.len();
-    let depends = |b: usize, s: usize| {
-        lp.feeds[b].iter().enumerate().any(|(i, f)| {
-            matches!(*f, Feed::Block { block, .. } if block == s)
-                && (0..lp.blocks[b].outputs()).any(|k| lp.blocks[b].feedthrough(k, i))
-        })
-    };
-    let mut placed = vec![false; n];
-    let mut out = Vec::with_capacity(n);
-    while out.len() < n {
-        let next =
-            (0..n).find(|&b| !placed[b] && (0..n).all(|s| s == b || placed[s] || !depends(b, s)));
-        match next {
-            Some(b) => {
-                placed[b] = true;
-                out.push(b);
-            }
-            None => {
-                return Err(ReferenceError::Invalid(
-                    "the blocks form an algebraic loop (outputs depend on each other at the same instant)".into(),
-                ))
-            }
-        }
-    }
-    Ok(out)
-}
-
 /// Integrates `lp` from `settings.start` to `settings.stop` and returns the probes' samples
 /// (at most `settings.spacing` or 1/2000 of the span apart, and both sides of every
 /// breakpoint) with the error integrals of `quadratures`.
@@ -208,14 +185,9 @@ pub fn simulate(
         ev.evaluate(start, &x[..n], signal);
     }
     let spacing = ((stop - start) / 2000.0).min(settings.spacing.unwrap_or(f64::INFINITY));
-    let mut ends: Vec<f64> = breakpoints
-        .iter()
-        .copied()
-        .chain(quadratures.iter().flat_map(|q| [q.from, q.to]))
-        .filter(|t| *t > start && *t < stop)
-        .collect();
-    ends.sort_by(f64::total_cmp);
-    ends.dedup();
+    // Signal breakpoints at the stop end the run; they are not jumps inside it.
+    let inside: Vec<f64> = breakpoints.iter().copied().filter(|t| *t < stop).collect();
+    let mut intervals = Intervals::new(&inside, quadratures, start, stop, spacing);
     let record = |ev: &Evaluator, t: f64, left: bool| Sample {
         t,
         left,
@@ -223,19 +195,10 @@ pub fn simulate(
     };
     let mut samples = vec![record(&ev, start, false)];
     let mut integrator = Integrator::default();
-    let (mut t, mut suggestion, mut next) = (start, 0.0, 0);
+    let (mut t, mut suggestion) = (start, 0.0);
     let mut dx_scratch = vec![0.0; n];
     while t < stop {
-        while next < ends.len() && ends[next] <= t {
-            next += 1;
-        }
-        let boundary = ends.get(next).copied().unwrap_or(stop);
-        let end = (t + spacing).min(boundary);
-        let end = if boundary - end < 1e-9 * spacing {
-            boundary
-        } else {
-            end
-        };
+        let (end, jump) = intervals.after(t);
         let last = end.next_down();
         let t0 = t;
         let stats = integrator
@@ -244,12 +207,7 @@ pub fn simulate(
                     let at = (t0 + tau).min(last);
                     ev.derivative(at, &xs[..n], &mut dx_scratch, signal);
                     dx[..n].copy_from_slice(&dx_scratch);
-                    for (k, q) in quadratures.iter().enumerate() {
-                        let e = ev.probe(&probes[q.reference]) - ev.probe(&probes[q.signal]);
-                        let inside = at >= q.from && at <= q.to;
-                        dx[n + 2 * k] = if inside { e.abs() } else { 0.0 };
-                        dx[n + 2 * k + 1] = if inside { e * e } else { 0.0 };
-                    }
+                    Quadrature::integrands(quadratures, at, |p| ev.probe(&probes[p]), &mut dx[n..]);
                 },
                 &mut x,
                 end - t,
@@ -259,7 +217,7 @@ pub fn simulate(
             .map_err(|error| ReferenceError::Integration { t, error })?;
         suggestion = stats.last_step;
         t = end;
-        if ends.get(next).is_some_and(|e| *e == end) && breakpoints.contains(&end) {
+        if jump {
             ev.evaluate(last, &x[..n], signal);
             samples.push(record(&ev, t, true));
         }

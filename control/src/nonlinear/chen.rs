@@ -99,15 +99,7 @@ impl<M: ControlAffine + Clone> ChenObserver<M> {
     /// The time derivative of the estimate at the measured state `x` rising at `dx` with
     /// input `u`: ż₀ + k₀ ∇h·ẋ.
     pub fn estimate_rate(&self, x: &[f64], dx: &[f64], u: f64) -> f64 {
-        let w = self.omega;
-        let b = lie_g_lie_f(&self.model, x, 0, 0, 0);
-        let y = self.model.h(x)[0];
-        let p = Vector2::new(self.k[0] * y, self.k[1] * y);
-        let a = Matrix2::new(0.0, w, -w, 0.0);
-        let m = Matrix2::new(-b * self.k[0], w, -w - b * self.k[1], 0.0);
-        let forcing = a * p
-            - Vector2::new(self.k[0], self.k[1]) * (b * p[0] + lie_f(&self.model, x, 0, 1) + b * u);
-        let dz = m * Vector2::new(self.z[0], self.z[1]) + forcing;
+        let dz = self.rate(&self.z, x, u);
         let eps = 1e-7;
         let shifted = |sign: f64| -> Vec<f64> {
             x.iter()
@@ -122,15 +114,7 @@ impl<M: ControlAffine + Clone> ChenObserver<M> {
     /// Advances by `h` with the measured state `x` and input `u` held (the observer is linear
     /// in z with a constant input over the step: integrated exactly via its 2×2 exponential).
     pub fn step(&mut self, h: f64, x: &[f64], u: f64) {
-        let w = self.omega;
-        let b = lie_g_lie_f(&self.model, x, 0, 0, 0);
-        let y = self.model.h(x)[0];
-        let p = Vector2::new(self.k[0] * y, self.k[1] * y);
-        let l_times = |s: f64| Vector2::new(self.k[0] * s, self.k[1] * s);
-        let a = Matrix2::new(0.0, w, -w, 0.0);
-        let m = Matrix2::new(-b * self.k[0], w, -w - b * self.k[1], 0.0);
-        // l(x)(g C p + f + g u) = k (L_g h·C p + L_f h + L_g h·u).
-        let forcing = a * p - l_times(b * p[0] + lie_f(&self.model, x, 0, 1) + b * u);
+        let (m, forcing) = self.dynamics(x, u);
         // z(h) = e^{Mh} z + M⁻¹ (e^{Mh} − I) forcing.
         let e = (m * h).exp();
         let z = Vector2::new(self.z[0], self.z[1]);
@@ -155,8 +139,9 @@ impl<M> Persist for ChenObserver<M> {
 }
 
 impl<M: ControlAffine + Clone> ChenObserver<M> {
-    /// ż for the state `z` at the measured state `x` with input `u`.
-    fn rate(&self, z: &[f64], x: &[f64], u: f64) -> Vector2<f64> {
+    /// The observer's dynamics at the measured state `x` with input `u`: ż = M z + forcing,
+    /// l(x)(g C p + f + g u) = k (L_g h·C p + L_f h + L_g h·u).
+    fn dynamics(&self, x: &[f64], u: f64) -> (Matrix2<f64>, Vector2<f64>) {
         let w = self.omega;
         let b = lie_g_lie_f(&self.model, x, 0, 0, 0);
         let y = self.model.h(x)[0];
@@ -165,6 +150,12 @@ impl<M: ControlAffine + Clone> ChenObserver<M> {
         let m = Matrix2::new(-b * self.k[0], w, -w - b * self.k[1], 0.0);
         let forcing = a * p
             - Vector2::new(self.k[0], self.k[1]) * (b * p[0] + lie_f(&self.model, x, 0, 1) + b * u);
+        (m, forcing)
+    }
+
+    /// ż for the state `z` at the measured state `x` with input `u`.
+    fn rate(&self, z: &[f64], x: &[f64], u: f64) -> Vector2<f64> {
+        let (m, forcing) = self.dynamics(x, u);
         m * Vector2::new(z[0], z[1]) + forcing
     }
 }
