@@ -399,6 +399,92 @@ fn scenario_parser_survives_mutated_scenarios() {
         .unwrap();
 }
 
+#[test]
+fn sweep_spec_parser_survives_mutated_sweeps() {
+    use quell_validate::sweep::{design, spec::SweepSpec};
+    let mut seeds: Vec<Vec<u8>> = files_with_extension(&root().join("validate/sweeps"), "toml")
+        .into_iter()
+        .map(|p| std::fs::read(p).unwrap())
+        .collect();
+    for name in ["sweep_short.toml", "sweep_oat.toml"] {
+        seeds.push(std::fs::read(root().join("tests/scenarios").join(name)).unwrap());
+    }
+    let mut runner = TestRunner::new(config(2000));
+    runner
+        .run(&mutated(seeds.len()), |(i, edits)| {
+            let bytes = apply(&seeds[i], &edits, TOML_TOKENS);
+            let text = String::from_utf8_lossy(&bytes);
+            match SweepSpec::parse(&text, "fuzz.toml") {
+                Err(e) => {
+                    let m = e.to_string();
+                    prop_assert!(m.starts_with("fuzz.toml"), "{m}");
+                }
+                // An accepted spec makes its samples without panicking, each with one value
+                // per parameter (the first and the last sample, not all: a count is bounded
+                // but may be large).
+                Ok(spec) => {
+                    let n = spec.count();
+                    let nominal = vec![1.0; spec.parameters.len()];
+                    for index in [0, n.saturating_sub(1)].into_iter().filter(|i| *i < n) {
+                        let values = design::sample(&spec, &nominal, index);
+                        prop_assert_eq!(values.len(), spec.parameters.len());
+                    }
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+}
+
+#[test]
+fn shard_reader_survives_mutated_shard_files() {
+    use quell_validate::sweep::table::{parse_shard, shard_text, Row};
+    let parameters = vec!["plant.K".to_string(), "plant.T".to_string()];
+    let metrics = vec!["tracking.iae".to_string()];
+    let rows: Vec<Row> = (0..6)
+        .map(|i| Row {
+            index: i,
+            parameters: vec![12.6 * (1.0 + i as f64 / 100.0), 53.6],
+            metrics: vec![if i == 3 {
+                f64::NAN
+            } else {
+                1.0 / (i + 1) as f64
+            }],
+            error: (i == 3).then(|| "FMU \"plant\": refused, badly".to_string()),
+        })
+        .collect();
+    let seed = shard_text(&parameters, &metrics, &rows).into_bytes();
+    const TOKENS: &[&str] = &[
+        ",",
+        "\"",
+        "\n",
+        "NaN",
+        "inf",
+        "-",
+        "1e999",
+        "9999999999999999999999",
+        "\r\n",
+        "",
+    ];
+    let mut runner = TestRunner::new(config(3000));
+    runner
+        .run(&mutated(1), |(_, edits)| {
+            let bytes = apply(&seed, &edits, TOKENS);
+            let text = String::from_utf8_lossy(&bytes);
+            match parse_shard(&text, &parameters, &metrics) {
+                Err(e) => prop_assert!(e.starts_with("line "), "{e}"),
+                Ok(back) => {
+                    for r in back {
+                        prop_assert_eq!(r.parameters.len(), 2);
+                        prop_assert_eq!(r.metrics.len(), 1);
+                    }
+                }
+            }
+            Ok(())
+        })
+        .unwrap();
+}
+
 const EXPRESSION_TOKENS: &[&str] = &[
     "x", "y", "z", "k", "1", "0", "2.5", "1e308", "1e-308", "nan", "+", "-", "*", "/", "^", "(",
     ")", ",", "sin", "cos", "exp", "ln", "sqrt", "tanh", "abs", "pow", "max", "min", " ",

@@ -314,6 +314,8 @@ pub struct RunOptions<'p> {
     pub csv: Option<&'p Path>,
     /// Whether the CSV is thinned to the output interval.
     pub thin: bool,
+    /// Keep no trace in memory (only the metrics are wanted, as in a parameter sweep).
+    pub metrics_only: bool,
 }
 
 impl RunOptions<'_> {
@@ -335,6 +337,7 @@ struct CaseSink {
     csv: Option<CsvWriter>,
     csv_stride: u64,
     rows: u64,
+    keep: bool,
 }
 
 impl Sink for CaseSink {
@@ -373,6 +376,10 @@ impl Sink for CaseSink {
             if self.rows.is_multiple_of(self.csv_stride) {
                 w.row(time, values)?;
             }
+        }
+        if !self.keep {
+            self.rows += 1;
+            return Ok(());
         }
         let mut row = Vec::with_capacity(values.len() + 1);
         row.push(time);
@@ -806,6 +813,7 @@ impl Scenario {
             csv,
             csv_stride,
             rows: 0,
+            keep: !options.metrics_only,
         };
         let outcome = master.run(&experiment, &mut sink);
         if let Some(w) = sink.csv.take() {

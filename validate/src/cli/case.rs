@@ -91,6 +91,7 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
         max_steps: args.max_steps,
         csv: Some(&out),
         thin: false,
+        metrics_only: false,
     };
     match scenario.run_case(case, &fmus, &options) {
         Ok(result) => {

@@ -9,6 +9,7 @@ mod inspect;
 mod package;
 mod run;
 mod simulate;
+mod sweep;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -45,6 +46,8 @@ enum Command {
     Run(run::Args),
     /// Read an FMU's description, check it against FMI 2.0 and load its binary.
     Inspect(inspect::Args),
+    /// Run a parameter sweep (one at a time, grid, Monte-Carlo) locally or as cluster shards.
+    Sweep(sweep::Args),
 }
 
 /// A command's failure: the message, and whether it is a failed check (exit 1) rather than
@@ -124,6 +127,7 @@ pub fn main() -> ExitCode {
         Command::Case(a) => case::run(a, quiet),
         Command::Run(a) => run::run(a, quiet),
         Command::Inspect(a) => inspect::run(a, quiet),
+        Command::Sweep(a) => sweep::run(a, quiet),
     });
     match result {
         Ok(Ok(())) => ExitCode::SUCCESS,
