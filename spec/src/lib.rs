@@ -22,7 +22,9 @@ pub mod header;
 pub mod mimo;
 pub mod model;
 pub mod nonlinear;
+pub mod signal;
 pub mod siso;
+pub mod source;
 
 pub use error::SpecError;
 pub use header::Header;

@@ -485,6 +485,93 @@ fn shard_reader_survives_mutated_shard_files() {
         .unwrap();
 }
 
+const SSD_TOKENS: &[&str] = &[
+    "<",
+    ">",
+    "/>",
+    "</",
+    "\"",
+    "=",
+    "&amp;",
+    "&",
+    "<ssd:System name=\"x\">",
+    "<ssd:Elements>",
+    "<ssd:Component name=\"c\" source=\"../x.fmu\">",
+    "<ssv:Real value=\"nan\"/>",
+    "<ssd:Connection startElement=\"a\" startConnector=\"b\"/>",
+    "<![CDATA[",
+    "]]>",
+    "<!--",
+    "-->",
+    "<?xml version=\"1.0\"?>",
+    "\u{0}",
+    "é",
+    "1e999",
+    "startTime=\"-1\"",
+];
+
+#[test]
+fn ssd_reader_survives_mutated_descriptions() {
+    use quell_validate::ssp::ssd::{
+        self, Component, Connection, Connector, ConnectorType, Parameter, ParameterValue, Ssd,
+    };
+    let written = Ssd {
+        name: "n".into(),
+        system: "s".into(),
+        components: vec![Component {
+            name: "plant".into(),
+            source: "resources/P.fmu".into(),
+            connectors: vec![Connector {
+                name: "u".into(),
+                kind: "input".into(),
+                ty: ConnectorType::Real,
+            }],
+            parameters: vec![
+                Parameter {
+                    name: "T".into(),
+                    value: ParameterValue::Real(2.5),
+                },
+                Parameter {
+                    name: "on".into(),
+                    value: ParameterValue::Boolean(true),
+                },
+            ],
+            parameter_set: Some("p".into()),
+        }],
+        connections: vec![Connection {
+            start_element: "plant".into(),
+            start_connector: "y".into(),
+            end_element: "plant".into(),
+            end_connector: "u".into(),
+        }],
+        start: Some(0.0),
+        stop: Some(1.0),
+        step: Some(0.1),
+        order: Some("jacobi".into()),
+        coupling: Some("hold".into()),
+    }
+    .to_xml();
+    let ssv = "<ssv:ParameterSet xmlns:ssv=\"http://ssp-standard.org/SSP1/SystemStructureParameterValues\" name=\"x\"><ssv:Parameters><ssv:Parameter name=\"K\"><ssv:Integer value=\"3\"/></ssv:Parameter></ssv:Parameters></ssv:ParameterSet>";
+    let seeds = [written.into_bytes(), ssv.as_bytes().to_vec()];
+    let mut runner = TestRunner::new(config(3000));
+    runner
+        .run(&mutated(seeds.len()), |(i, edits)| {
+            let bytes = apply(&seeds[i], &edits, SSD_TOKENS);
+            let text = String::from_utf8_lossy(&bytes);
+            if i == 0 {
+                let mut files =
+                    |name: &str| -> Result<String, String> { Err(format!("{name}: no such file")) };
+                if let Err(e) = ssd::read(&text, "fuzz.ssd", &mut files) {
+                    prop_assert!(e.to_string().starts_with("fuzz.ssd: "), "{e}");
+                }
+            } else if let Ok((_, parameters)) = ssd::read_ssv(&text) {
+                prop_assert!(parameters.len() <= ssd::MAX_ITEMS);
+            }
+            Ok(())
+        })
+        .unwrap();
+}
+
 const EXPRESSION_TOKENS: &[&str] = &[
     "x", "y", "z", "k", "1", "0", "2.5", "1e308", "1e-308", "nan", "+", "-", "*", "/", "^", "(",
     ")", ",", "sin", "cos", "exp", "ln", "sqrt", "tanh", "abs", "pow", "max", "min", " ",

@@ -8,8 +8,10 @@ pub mod fopdt_imc_mdob;
 pub mod mimo;
 pub mod nonlinear;
 pub mod siso;
+pub mod source;
 
 pub use fopdt_imc_mdob::FopdtImcMdob;
 pub use mimo::{MimoControllerSpec, MimoSpecController};
 pub use nonlinear::{NonlinearControllerSpec, NonlinearSpecController};
 pub use siso::{SisoControllerSpec, SisoSpecController};
+pub use source::SignalSource;

@@ -149,6 +149,32 @@ pub fn package_from_spec(
     }
 }
 
+/// Packages a signal source (the inputs of a scenario case, see `quell ssp export`) into
+/// `out_dir`; `label` names it in errors.
+pub fn package_signal_source(
+    spec: &quell_spec::source::SignalSourceSpec,
+    label: &Path,
+    binary_dir: &Path,
+    out_dir: &Path,
+    date: Option<String>,
+) -> Result<PathBuf, Error> {
+    use quell_controllers::SignalSource;
+    let fail = |e: String| Error::Spec(label.to_path_buf(), e);
+    spec.check().map_err(|e| fail(e.to_string()))?;
+    quell_fmu::check_variable_names::<SignalSource>(spec).map_err(fail)?;
+    check_description::<SignalSource>(spec, label)?;
+    let text = spec.to_toml().map_err(|e| fail(e.to_string()))?;
+    let resources = vec![("spec.toml".to_string(), text.into_bytes())];
+    Ok(package_model::<SignalSource>(
+        spec,
+        "quell_signal_source",
+        binary_dir,
+        out_dir,
+        date,
+        &resources,
+    )?)
+}
+
 fn specs_in(dir: &Path) -> Vec<PathBuf> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
         .map(|entries| {

@@ -47,6 +47,19 @@ impl<B: quell_spec::SpecBody> Config for quell_spec::Spec<B> {
     }
 }
 
+/// A signal source's spec (`resources/spec.toml`), from the same spec layer.
+impl Config for quell_spec::source::SignalSourceSpec {
+    const FILE: Option<&'static str> = Some("spec.toml");
+
+    fn parse(text: &str) -> Result<Self, String> {
+        quell_spec::source::SignalSourceSpec::parse(text).map_err(|e| e.to_string())
+    }
+
+    fn fixed() -> Option<Self> {
+        None
+    }
+}
+
 /// The first name that occurs twice in `names`, if any.
 pub fn first_duplicate(names: impl IntoIterator<Item = String>) -> Option<String> {
     let mut seen = std::collections::BTreeSet::new();

@@ -9,6 +9,7 @@ mod inspect;
 mod package;
 mod run;
 mod simulate;
+mod ssp;
 mod sweep;
 
 use clap::{Parser, Subcommand};
@@ -46,6 +47,8 @@ enum Command {
     Run(run::Args),
     /// Read an FMU's description, check it against FMI 2.0 and load its binary.
     Inspect(inspect::Args),
+    /// Export a scenario case as an SSP 1.0 archive, or run an SSP archive.
+    Ssp(ssp::Args),
     /// Run a parameter sweep (one at a time, grid, Monte-Carlo) locally or as cluster shards.
     Sweep(sweep::Args),
 }
@@ -127,6 +130,7 @@ pub fn main() -> ExitCode {
         Command::Case(a) => case::run(a, quiet),
         Command::Run(a) => run::run(a, quiet),
         Command::Inspect(a) => inspect::run(a, quiet),
+        Command::Ssp(a) => ssp::run(a, quiet),
         Command::Sweep(a) => sweep::run(a, quiet),
     });
     match result {
