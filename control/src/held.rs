@@ -53,8 +53,6 @@ struct Work {
     w: Vec<f64>,
     /// Their slopes.
     ws: Vec<f64>,
-    /// ẋ or the next state.
-    dx: Vec<f64>,
     /// Scratch for the discretizer.
     scratch: Vec<f64>,
     /// Sub-interval offsets of a step.
@@ -78,8 +76,10 @@ pub struct HeldSystem {
     x: Vec<f64>,
     lines: Vec<DelayLine>,
     disc: Discretizer,
-    a: Vec<f64>,
-    b: Vec<f64>,
+    /// C·A and C·B (row-major): the output rates ż = C·A x + C·B w + D ẇ in p·(n + m)
+    /// products instead of n·(n + m) + p·n.
+    ca: Vec<f64>,
+    cb: Vec<f64>,
     c: Vec<f64>,
     d: Vec<f64>,
     work: Work,
@@ -105,7 +105,6 @@ impl HeldSystem {
         let work = Work {
             w: vec![0.0; m],
             ws: vec![0.0; m],
-            dx: vec![0.0; n],
             scratch: vec![0.0; n],
             offsets: Vec::with_capacity(8),
             z: vec![0.0; p],
@@ -116,8 +115,8 @@ impl HeldSystem {
         };
         Self {
             disc: Discretizer::new(s.a.clone(), s.b.clone()),
-            a: row_major(&s.a),
-            b: row_major(&s.b),
+            ca: row_major(&(&s.c * &s.a)),
+            cb: row_major(&(&s.c * &s.b)),
             c: row_major(&s.c),
             d: row_major(&s.d),
             system: s,
@@ -213,8 +212,8 @@ impl HeldSystem {
             return false;
         }
         self.disc.retune(s.a.clone(), s.b.clone());
-        self.a = row_major(&s.a);
-        self.b = row_major(&s.b);
+        self.ca = row_major(&(&s.c * &s.a));
+        self.cb = row_major(&(&s.c * &s.b));
         self.c = row_major(&s.c);
         self.d = row_major(&s.d);
         self.system = s;
@@ -287,10 +286,9 @@ impl HeldSystem {
     /// included.
     pub fn output_rates(&mut self, t: f64, external: &[f64], external_slopes: &[f64]) -> &[f64] {
         self.fill_inputs(t, 0.0, 0.0, external, external_slopes);
-        let Work { w, ws, dx, zd, .. } = &mut self.work;
-        gemv(&self.a, &self.x, dx);
-        gemv_add(&self.b, w, dx);
-        gemv(&self.c, dx, zd);
+        let Work { w, ws, zd, .. } = &mut self.work;
+        gemv(&self.ca, &self.x, zd);
+        gemv_add(&self.cb, w, zd);
         gemv_add(&self.d, ws, zd);
         &self.work.zd
     }
