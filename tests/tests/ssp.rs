@@ -1,5 +1,5 @@
 //! `quell ssp export` and `quell ssp run`: an exported case runs back in Quell's master as
-//! `quell case` runs it (bit for bit in Jacobi order with held inputs; to rounding with ramps);
+//! `quell case` runs it (to rounding, in either exchange order, held or ramped inputs);
 //! an archive written in another tool's style (other prefixes, an external .ssv, comments,
 //! no annotations) runs as the equivalent scenario does; hostile archives are refused by name.
 
@@ -70,8 +70,14 @@ fn an_exported_case_runs_back_as_quell_case_runs_it() {
             f,
         ],
     ));
-    for coupling in ["hold", "ramp"] {
+    for (order, coupling) in [
+        ("jacobi", "hold"),
+        ("jacobi", "ramp"),
+        ("gauss-seidel", "hold"),
+        ("gauss-seidel", "ramp"),
+    ] {
         let mut settings = SETTINGS.to_vec();
+        settings[1] = order;
         settings[3] = coupling;
         let mut args = vec!["case", s, "maadc", "--fmus", f, "--out", "case.csv"];
         args.extend_from_slice(&settings);
@@ -99,7 +105,7 @@ fn an_exported_case_runs_back_as_quell_case_runs_it() {
             // The source FMU's time is its own sum of steps, the master's t0 + n·h: the
             // signals agree to rounding, and so do the traces.
             let scale = a.iter().fold(1.0f64, |m, x| m.max(x.abs()));
-            assert!(diff <= 1e-12 * scale, "{coupling} {name}: {diff}");
+            assert!(diff <= 1e-12 * scale, "{order} {coupling} {name}: {diff}");
         }
         // The signal source's outputs are the case's signals.
         let r = column(&ssp, "signals.controller_r");

@@ -316,6 +316,18 @@ pub struct RunOptions<'p> {
     pub thin: bool,
     /// Keep no trace in memory (only the metrics are wanted, as in a parameter sweep).
     pub metrics_only: bool,
+    /// Told the number of rows so far, every 4096 rows (a progress bar).
+    pub progress: Option<RowProgress<'p>>,
+}
+
+/// A callback told the number of rows a run has written so far.
+#[derive(Clone, Copy)]
+pub struct RowProgress<'p>(pub &'p (dyn Fn(u64) + Sync));
+
+impl std::fmt::Debug for RowProgress<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("RowProgress")
+    }
 }
 
 impl RunOptions<'_> {
@@ -329,7 +341,7 @@ impl RunOptions<'_> {
 }
 
 /// The sink of a case: metrics from every row, a kept trace, an optional CSV.
-struct CaseSink {
+struct CaseSink<'p> {
     metrics: Vec<(String, usize, usize, Accumulator)>,
     kept: Trace,
     keep_stride: u64,
@@ -338,9 +350,10 @@ struct CaseSink {
     csv_stride: u64,
     rows: u64,
     keep: bool,
+    progress: Option<RowProgress<'p>>,
 }
 
-impl Sink for CaseSink {
+impl Sink for CaseSink<'_> {
     fn columns(&mut self, names: &[String]) -> Result<(), String> {
         self.kept.columns = names.to_vec();
         match &mut self.csv {
@@ -365,6 +378,11 @@ impl Sink for CaseSink {
     }
 
     fn row(&mut self, time: f64, values: &[Sample]) -> Result<(), String> {
+        if let Some(p) = self.progress {
+            if self.rows.is_multiple_of(4096) {
+                (p.0)(self.rows);
+            }
+        }
         for (_, signal, reference, acc) in &mut self.metrics {
             acc.add(
                 time,
@@ -814,6 +832,7 @@ impl Scenario {
             csv_stride,
             rows: 0,
             keep: !options.metrics_only,
+            progress: options.progress,
         };
         let outcome = master.run(&experiment, &mut sink);
         if let Some(w) = sink.csv.take() {

@@ -92,8 +92,21 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
         csv: Some(&out),
         thin: false,
         metrics_only: false,
+        progress: None,
     };
-    match scenario.run_case(case, &fmus, &options) {
+    let steps = scenario
+        .experiment(Some(case), &options)
+        .steps()
+        .unwrap_or(0);
+    let bar = super::bar(quiet, steps + 1, "steps");
+    let report = |rows: u64| bar.set_position(rows);
+    let options = RunOptions {
+        progress: Some(quell_validate::scenario::RowProgress(&report)),
+        ..options
+    };
+    let result = scenario.run_case(case, &fmus, &options);
+    bar.finish_and_clear();
+    match result {
         Ok(result) => {
             if !quiet {
                 for w in &result.warnings {

@@ -160,3 +160,62 @@ pub(crate) fn parse_setting(text: &str) -> Result<(String, quell_validate::maste
     };
     Ok((name.to_string(), value))
 }
+
+/// A progress bar of `length` steps of `unit` on stderr, drawn only on a terminal and when not
+/// `quiet` (then hidden: scripts and CI logs get no control characters).
+pub(crate) fn bar(quiet: bool, length: u64, unit: &str) -> indicatif::ProgressBar {
+    use std::io::IsTerminal;
+    if quiet || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::with_draw_target(
+            Some(length),
+            indicatif::ProgressDrawTarget::hidden(),
+        );
+    }
+    let template = format!("{{bar:40}} {{pos}}/{{len}} {unit}, {{elapsed}} elapsed, ETA {{eta}}");
+    indicatif::ProgressBar::new(length).with_style(
+        indicatif::ProgressStyle::with_template(&template)
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    )
+}
+
+/// A sink that moves a progress bar by one per row (in batches) and forwards everything.
+pub(crate) struct Counted<'a, S> {
+    /// The sink written to.
+    pub(crate) inner: S,
+    /// The bar moved.
+    pub(crate) bar: &'a indicatif::ProgressBar,
+    rows: u64,
+}
+
+impl<'a, S> Counted<'a, S> {
+    /// Wraps `inner`.
+    pub(crate) fn new(inner: S, bar: &'a indicatif::ProgressBar) -> Self {
+        Self {
+            inner,
+            bar,
+            rows: 0,
+        }
+    }
+}
+
+impl<S: quell_validate::master::Sink> quell_validate::master::Sink for Counted<'_, S> {
+    fn columns(&mut self, names: &[String]) -> Result<(), String> {
+        self.inner.columns(names)
+    }
+
+    fn row(&mut self, time: f64, values: &[quell_validate::master::Sample]) -> Result<(), String> {
+        self.rows += 1;
+        if self.rows.is_multiple_of(4096) {
+            self.bar.inc(4096);
+        }
+        self.inner.row(time, values)
+    }
+
+    fn wants_left_limits(&self) -> bool {
+        self.inner.wants_left_limits()
+    }
+
+    fn left(&mut self, time: f64, values: &[quell_validate::master::Sample]) -> Result<(), String> {
+        self.inner.left(time, values)
+    }
+}

@@ -209,15 +209,17 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
         max_steps: args.max_steps,
         ..Experiment::new(start, stop, step)
     };
-    experiment
-        .steps()
-        .map_err(|e| Failure::error(format!("{file}: {e}")))?;
     let out = args
         .out
         .unwrap_or_else(|| PathBuf::from(format!("{}_out.csv", d.model_name)));
-    let mut sink = Unprefixed(CsvWriter::create(&out)?, label);
+    let steps = experiment
+        .steps()
+        .map_err(|e| Failure::error(format!("{file}: {e}")))?;
+    let progress = super::bar(quiet, steps + 1, "steps");
+    let mut sink = super::Counted::new(Unprefixed(CsvWriter::create(&out)?, label), &progress);
     let outcome = master.run(&experiment, &mut sink);
-    let written = sink.0.finish(outcome.is_ok());
+    progress.finish_and_clear();
+    let written = sink.inner.0.finish(outcome.is_ok());
     match (outcome, written) {
         (Ok(outcome), Ok(_)) => {
             if !quiet {

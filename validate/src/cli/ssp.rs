@@ -132,7 +132,24 @@ fn run_ssp(args: RunArgs, quiet: bool) -> Result<(), Failure> {
         coupling: args.coupling.map(Into::into),
         recording: args.recording.map(Into::into),
     };
-    match system.run(&overrides, &args.out) {
+    let steps = system
+        .experiment(&overrides)?
+        .steps()
+        .map_err(|e| Failure::error(format!("{}: {e}", args.ssp.display())))?;
+    let progress = super::bar(quiet, steps + 1, "steps");
+    let mut sink = super::Counted::new(
+        quell_validate::csv::CsvWriter::create(&args.out)?,
+        &progress,
+    );
+    let outcome = system.run_into(&overrides, &mut sink);
+    progress.finish_and_clear();
+    let written = sink.inner.finish(outcome.is_ok());
+    let outcome = match (outcome, written) {
+        (Ok(o), Ok(_)) => Ok(o),
+        (Ok(_), Err(e)) => return Err(Failure::error(e)),
+        (Err(e), _) => Err(e),
+    };
+    match outcome {
         Ok(outcome) => {
             if !quiet {
                 for w in &outcome.warnings {

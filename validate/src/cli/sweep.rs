@@ -2,11 +2,9 @@
 //! run, or merging the shards a cluster wrote.
 
 use super::Failure;
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use quell_validate::sweep::spec::SweepSpec;
 use quell_validate::sweep::summary::Summary;
 use quell_validate::sweep::{Shard, Study};
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 /// Run a parameter sweep (one at a time, grid or Monte-Carlo) over one case of a scenario.
@@ -49,16 +47,6 @@ pub struct Args {
     /// Empty a non-empty output folder that no earlier run wrote.
     #[arg(long)]
     force: bool,
-}
-
-fn bar(quiet: bool, length: u64) -> ProgressBar {
-    if quiet || !std::io::stderr().is_terminal() {
-        return ProgressBar::with_draw_target(Some(length), ProgressDrawTarget::hidden());
-    }
-    ProgressBar::new(length).with_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} samples, {elapsed} elapsed, ETA {eta}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    )
 }
 
 fn report(
@@ -126,7 +114,7 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
     }
     if let Some(shard) = args.shard {
         let range = shard.range(study.count());
-        let progress = bar(quiet, range.len() as u64);
+        let progress = super::bar(quiet, range.len() as u64, "samples");
         pool.install(|| study.run_shard(shard, &out, &|| progress.inc(1)))?;
         progress.finish_and_clear();
         if !quiet {
@@ -143,7 +131,7 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
         return Ok(());
     }
     quell_validate::run::own_output_folder(&out, args.force)?;
-    let progress = bar(quiet, study.count() as u64);
+    let progress = super::bar(quiet, study.count() as u64, "samples");
     let (rows, nominal) = pool.install(|| {
         rayon::join(
             || study.run_range(0..study.count(), &|| progress.inc(1)),

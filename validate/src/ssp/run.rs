@@ -209,6 +209,19 @@ impl System {
         Ok(master)
     }
 
+    /// Runs the system into `sink`.
+    pub fn run_into(
+        &self,
+        overrides: &Overrides,
+        sink: &mut dyn crate::master::Sink,
+    ) -> Result<crate::master::Outcome, SspRunError> {
+        let experiment = self.experiment(overrides)?;
+        let master = self.master()?;
+        master
+            .run(&experiment, sink)
+            .map_err(|e| SspRunError::Run(self.source.display().to_string(), e.to_string()))
+    }
+
     /// Runs the system and writes its trace to `csv` (a partial trace is kept as
     /// `<csv>.partial.csv` if the run fails).
     pub fn run(
@@ -217,12 +230,10 @@ impl System {
         csv: &Path,
     ) -> Result<crate::master::Outcome, SspRunError> {
         let fail = |m: String| SspRunError::Run(self.source.display().to_string(), m);
-        let experiment = self.experiment(overrides)?;
-        let master = self.master()?;
         let mut sink = CsvWriter::create(csv).map_err(fail)?;
-        let outcome = master.run(&experiment, &mut sink);
+        let outcome = self.run_into(overrides, &mut sink);
         let finished = sink.finish(outcome.is_ok());
-        let outcome = outcome.map_err(|e| fail(e.to_string()))?;
+        let outcome = outcome?;
         finished.map_err(fail)?;
         Ok(outcome)
     }
