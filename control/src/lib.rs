@@ -19,6 +19,7 @@ pub mod error;
 pub mod held;
 pub mod history;
 pub mod imc;
+pub mod limits;
 pub mod mimo_imc;
 pub mod network;
 pub mod nonlinear;

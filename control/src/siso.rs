@@ -138,6 +138,28 @@ pub struct Applied {
     pub plant_input: (f64, f64),
 }
 
+impl Applied {
+    /// What the controller records when the plant input was limited to `plant` (value,
+    /// slope): with `anti_windup` the internal model sees u_c + (u_applied − u), i.e.
+    /// u_applied + D̂, and the DOB u_applied, so that the limit does not appear as a
+    /// disturbance; without it (the naive clamp) the unlimited values. Where the limit does
+    /// not bind, the unlimited values bit for bit.
+    pub fn limited_to(self, plant: (f64, f64), anti_windup: bool) -> Applied {
+        let same = plant.0.to_bits() == self.plant_input.0.to_bits()
+            && plant.1.to_bits() == self.plant_input.1.to_bits();
+        if same || !anti_windup {
+            return self;
+        }
+        Applied {
+            model_input: (
+                self.model_input.0 + (plant.0 - self.plant_input.0),
+                self.model_input.1 + (plant.1 - self.plant_input.1),
+            ),
+            plant_input: plant,
+        }
+    }
+}
+
 /// A running SISO IMC + DOB controller.
 #[derive(Debug, Clone)]
 pub struct SisoMaadc {

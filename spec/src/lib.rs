@@ -19,6 +19,7 @@
 pub mod bounds;
 pub mod error;
 pub mod header;
+pub mod limits;
 pub mod mimo;
 pub mod model;
 pub mod nonlinear;

@@ -14,6 +14,9 @@
 //! q_order = 6                      # DOB filter order (default 1 for aadc, 6 for maadc)
 //! [io]                             # optional names and unit of the signals
 //! setpoint = "r"
+//! [limits]                         # optional actuator limits (crate::limits)
+//! u_min = 0.0
+//! u_max = 1.0
 //! ```
 //!
 //! Kinds: `imc` (DOB off), `aadc` (DOB on, IMC on the measured error: Fig. 4.2.2), `maadc`
@@ -107,6 +110,8 @@ pub struct SisoController {
     pub tuning: Tuning,
     /// Signal names.
     pub io: Io,
+    /// Actuator limits.
+    pub limits: crate::limits::LimitsSpec,
 }
 
 #[derive(Deserialize)]
@@ -117,6 +122,8 @@ struct SisoControllerToml {
     tuning: Tuning,
     #[serde(default)]
     io: Io,
+    #[serde(default)]
+    limits: crate::limits::LimitsSpec,
 }
 
 /// Reads a `[model]` table as a SISO model.
@@ -169,10 +176,12 @@ impl SpecBody for SisoController {
             model: siso_model(t.model, "model")?,
             tuning: t.tuning,
             io: t.io,
+            limits: t.limits,
         })
     }
 
     fn check(&self) -> Result<()> {
+        self.limits.check("limits")?;
         positive("tuning.lambda", self.tuning.lambda)?;
         positive("tuning.q_tau", self.tuning.q_tau)?;
         for (item, order) in [

@@ -31,17 +31,35 @@ pub mod vr {
     pub const DOB_ENABLED: u32 = 0;
     /// Loop structure (Boolean).
     pub const FEEDBACK_FROM_MODEL: u32 = 1;
+    /// Lowest plant input (Real).
+    pub const U_MIN: u32 = 15;
+    /// Highest plant input (Real).
+    pub const U_MAX: u32 = 16;
+    /// Largest rate of the plant input (Real).
+    pub const RATE_MAX: u32 = 17;
+    /// Anti-windup switch (Boolean).
+    pub const ANTI_WINDUP: u32 = 2;
+}
+
+fn actuator() -> crate::siso::Actuator {
+    crate::siso::Actuator {
+        refs: (vr::U_MIN, vr::U_MAX, vr::RATE_MAX, vr::ANTI_WINDUP),
+        limiter: quell_control::limits::Limiter::default(),
+        set: quell_control::limits::Limits::NONE,
+    }
 }
 
 /// IMC + modified DOB for K e^{-θs}/(T s + 1) plants (Dasgupta §4.1-§4.3).
 #[derive(Debug, Clone)]
 pub struct FopdtImcMdob {
     controller: FopdtMaadc,
+    actuator: crate::siso::Actuator,
 }
 
 impl FopdtImcMdob {
     /// The controller in continuous time with its ports labelled by value reference.
     pub fn continuous(&self) -> Result<quell_control::continuous::Labeled, String> {
+        self.actuator.unlimited()?;
         Ok(quell_control::continuous::Labeled {
             block: self
                 .controller
@@ -128,11 +146,19 @@ impl Model for FopdtImcMdob {
                 "With the DOB on, close the IMC loop around the nominal model (Fig. 4.2.3) instead of the measurement",
             ),
         ]
+        .into_iter()
+        .chain(actuator().variables(&quell_control::limits::Limits::NONE, true))
+        .collect()
     }
 
     fn new(_: &(), values: &Values, _: &Setup) -> Result<Self, String> {
+        let mut actuator = actuator();
+        actuator.configure(values)?;
         FopdtMaadc::new(design(values))
-            .map(|controller| Self { controller })
+            .map(|controller| Self {
+                controller,
+                actuator,
+            })
             .map_err(|e| e.to_string())
     }
 
@@ -140,7 +166,8 @@ impl Model for FopdtImcMdob {
         let out = self
             .controller
             .outputs(t, values.real(vr::R), values.real(vr::Y));
-        values.set_real(vr::U, out.u);
+        let u = self.actuator.output(t, out.u, values);
+        values.set_real(vr::U, u);
         values.set_real(vr::D_HAT, out.d_hat);
         values.set_real(vr::U_C, out.u_c);
     }
@@ -151,20 +178,35 @@ impl Model for FopdtImcMdob {
             self.controller
                 .controller()
                 .rates(t, r, y, values.slope(vr::R), values.slope(vr::Y));
-        values.set_rate(vr::U, rates.u);
+        let u = values.real(vr::U);
+        values.set_rate(vr::U, self.actuator.output_rate(u, rates.u, values));
         values.set_rate(vr::D_HAT, rates.d_hat);
         values.set_rate(vr::U_C, rates.u_c);
     }
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<Step, String> {
-        crate::siso::step_siso(self.controller.controller(), t, h, values, (vr::R, vr::Y))
+        crate::siso::step_siso(
+            self.controller.controller(),
+            &mut self.actuator,
+            t,
+            h,
+            values,
+            (vr::R, vr::Y),
+        )
     }
 
     fn tune(&mut self, _: &(), values: &Values) -> Result<(), String> {
+        self.actuator.configure(values)?;
         self.controller
             .retune(design(values))
             .map_err(|e| e.to_string())
     }
 
-    quell_fmu::persist_via!(controller);
+    fn save_state(&self, out: &mut Vec<f64>) {
+        crate::siso::save_with_limiter(&self.controller, &self.actuator.limiter, out);
+    }
+
+    fn load_state(&mut self, state: &[f64]) -> Result<(), String> {
+        crate::siso::load_with_limiter(&mut self.controller, &mut self.actuator.limiter, state)
+    }
 }

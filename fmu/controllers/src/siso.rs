@@ -5,6 +5,8 @@
 //! `feedback_from_model` parameters; `lambda`, `q_tau` and `dob_enabled` are tunable while
 //! running.
 
+use quell_control::limits::{Limiter, Limits};
+use quell_control::persist::{Persist, Reader};
 use quell_control::siso::{SisoMaadc, SisoMaadcDesign};
 use quell_fmu::{Model, ModelInfo, Setup, Step, Values, Variable};
 use quell_spec::siso::SisoController;
@@ -35,12 +37,52 @@ pub mod vr {
     pub const DOB_ENABLED: u32 = 0;
     /// Loop structure (Boolean).
     pub const FEEDBACK_FROM_MODEL: u32 = 1;
+    /// Lowest plant input (Real).
+    pub const U_MIN: u32 = 12;
+    /// Highest plant input (Real).
+    pub const U_MAX: u32 = 13;
+    /// Largest rate of the plant input (Real).
+    pub const RATE_MAX: u32 = 14;
+    /// Anti-windup switch (Boolean).
+    pub const ANTI_WINDUP: u32 = 2;
 }
 
 /// The spec-driven SISO controller.
 #[derive(Debug, Clone)]
 pub struct SisoSpecController {
     controller: SisoMaadc,
+    actuator: Actuator,
+}
+
+fn actuator() -> Actuator {
+    Actuator {
+        refs: (vr::U_MIN, vr::U_MAX, vr::RATE_MAX, vr::ANTI_WINDUP),
+        limiter: Limiter::default(),
+        set: Limits::NONE,
+    }
+}
+
+/// Saves a SISO controller and its limiter.
+pub(crate) fn save_with_limiter<C: Persist>(controller: &C, limiter: &Limiter, out: &mut Vec<f64>) {
+    controller.save(out);
+    limiter.save(out);
+}
+
+/// Loads what [`save_with_limiter`] saved; on error nothing changed.
+pub(crate) fn load_with_limiter<C: Persist + Clone>(
+    controller: &mut C,
+    limiter: &mut Limiter,
+    state: &[f64],
+) -> Result<(), String> {
+    let mut reader = Reader::new(state);
+    let (mut c, mut l) = (controller.clone(), *limiter);
+    c.load(&mut reader)
+        .and_then(|()| l.load(&mut reader))
+        .and_then(|()| reader.finish())
+        .map_err(|e| e.to_string())?;
+    *controller = c;
+    *limiter = l;
+    Ok(())
 }
 
 fn design_from(spec: &SisoControllerSpec, values: &Values) -> Result<SisoMaadcDesign, String> {
@@ -53,10 +95,96 @@ fn design_from(spec: &SisoControllerSpec, values: &Values) -> Result<SisoMaadcDe
     Ok(d)
 }
 
+/// The actuator-limit parameters of a SISO controller FMU (value references: Real u_min,
+/// u_max, rate_max; Boolean anti_windup) and the limiter's memory.
+#[derive(Debug, Clone)]
+pub(crate) struct Actuator {
+    /// Value references (Real, Real, Real, Boolean).
+    pub refs: (u32, u32, u32, u32),
+    /// The limiter.
+    pub limiter: Limiter,
+    /// The limits set at initialization or by the last tuning.
+    pub set: Limits,
+}
+
+impl Actuator {
+    /// The limit parameters, with `limits` and `anti_windup` as start values.
+    pub fn variables(&self, limits: &Limits, anti_windup: bool) -> Vec<Variable> {
+        let (lo, hi, rate, aw) = self.refs;
+        vec![
+            Variable::real_parameter("u_min", lo, limits.u_min, "Lowest plant input (actuator limit)").tunable(),
+            Variable::real_parameter("u_max", hi, limits.u_max, "Highest plant input (actuator limit)").tunable(),
+            Variable::real_parameter("rate_max", rate, limits.rate_max, "Largest rate of change of the plant input, per second")
+                .min(f64::MIN_POSITIVE)
+                .tunable(),
+            Variable::boolean_parameter(
+                "anti_windup",
+                aw,
+                anti_windup,
+                "The internal model and the DOB see the applied (limited) input; false: the naive clamp after the controller",
+            )
+            .tunable(),
+        ]
+    }
+
+    /// Takes the limits the parameters set, or says why they are unusable.
+    pub fn configure(&mut self, values: &Values) -> Result<(), String> {
+        self.set = self.limits(values)?;
+        Ok(())
+    }
+
+    /// An error when limits are set: the continuous-time reference is the unlimited loop.
+    pub fn unlimited(&self) -> Result<(), String> {
+        if self.set == Limits::NONE {
+            Ok(())
+        } else {
+            Err("the controller's actuator limits are set; the continuous-time reference covers unlimited loops only".into())
+        }
+    }
+
+    /// The limits the parameters set, or why they are unusable.
+    pub fn limits(&self, values: &Values) -> Result<Limits, String> {
+        let (lo, hi, rate, _) = self.refs;
+        let limits = Limits {
+            u_min: values.real(lo),
+            u_max: values.real(hi),
+            rate_max: values.real(rate),
+        };
+        match limits.problem() {
+            Some(why) => Err(format!("actuator limits: {why}")),
+            None => Ok(limits),
+        }
+    }
+
+    fn current(&self, values: &Values) -> Limits {
+        let (lo, hi, rate, _) = self.refs;
+        Limits {
+            u_min: values.real(lo),
+            u_max: values.real(hi),
+            rate_max: values.real(rate),
+        }
+    }
+
+    /// The plant input applied at `t` for the controller's raw `u`.
+    pub fn output(&self, t: f64, u: f64, values: &Values) -> f64 {
+        self.limiter.value(&self.current(values), t, u)
+    }
+
+    /// The slope of the applied plant input `applied` for the raw slope `rate` (over a step as
+    /// long as the last).
+    pub fn output_rate(&self, applied: f64, rate: f64, values: &Values) -> f64 {
+        self.limiter
+            .slope(&self.current(values), applied, rate, None)
+    }
+}
+
 /// One step of a SISO controller reading setpoint and measurement from `inputs` (value
-/// references), with their slopes when the master sends input derivatives.
+/// references), with their slopes when the master sends input derivatives; the plant input
+/// is limited by `actuator`, and with anti-windup the internal model and the DOB see the
+/// limited input.
 pub(crate) fn step_siso(
     controller: &mut SisoMaadc,
+    actuator: &mut Actuator,
     t: f64,
     h: f64,
     values: &Values,
@@ -65,8 +193,19 @@ pub(crate) fn step_siso(
     let (r, y) = (values.real(inputs.0), values.real(inputs.1));
     let (dr, dy) = (values.slope(inputs.0), values.slope(inputs.1));
     let ramp = values.interpolating();
-    let applied = controller.unlimited(t, r, y, dr, dy, ramp);
+    let raw = controller.unlimited(t, r, y, dr, dy, ramp);
+    let limits = actuator.current(values);
+    let u = actuator.limiter.value(&limits, t, raw.plant_input.0);
+    let slope = if ramp {
+        actuator
+            .limiter
+            .slope(&limits, u, raw.plant_input.1, Some(h))
+    } else {
+        raw.plant_input.1
+    };
+    let applied = raw.limited_to((u, slope), values.boolean(actuator.refs.3));
     controller.advance(t, h, r, y, dr, dy, applied);
+    actuator.limiter.record(t, u, h);
     if controller.is_finite() {
         Ok(Step::Complete)
     } else {
@@ -79,6 +218,7 @@ pub(crate) fn step_siso(
 impl SisoSpecController {
     /// The controller in continuous time with its ports labelled by value reference.
     pub fn continuous(&self) -> Result<quell_control::continuous::Labeled, String> {
+        self.actuator.unlimited()?;
         Ok(quell_control::continuous::Labeled {
             block: self.controller.continuous().map_err(|e| e.to_string())?,
             inputs: vec![vr::SETPOINT, vr::MEASUREMENT],
@@ -141,18 +281,27 @@ impl Model for SisoSpecController {
                 "Close the IMC loop around the nominal model (Fig. 4.2.3) instead of the measurement",
             ),
         ]
+        .into_iter()
+        .chain(actuator().variables(&spec.body.limits.limits(), spec.body.limits.anti_windup))
+        .collect()
     }
 
     fn new(spec: &SisoControllerSpec, values: &Values, _: &Setup) -> Result<Self, String> {
         let controller = SisoMaadc::new(design_from(spec, values)?).map_err(|e| e.to_string())?;
-        Ok(Self { controller })
+        let mut actuator = actuator();
+        actuator.configure(values)?;
+        Ok(Self {
+            controller,
+            actuator,
+        })
     }
 
     fn calculate_outputs(&mut self, t: f64, values: &mut Values) {
         let out =
             self.controller
                 .outputs(t, values.real(vr::SETPOINT), values.real(vr::MEASUREMENT));
-        values.set_real(vr::OUTPUT, out.u);
+        let u = self.actuator.output(t, out.u, values);
+        values.set_real(vr::OUTPUT, u);
         values.set_real(vr::ESTIMATE, out.d_hat);
         values.set_real(vr::U_C, out.u_c);
     }
@@ -165,7 +314,8 @@ impl Model for SisoSpecController {
             values.slope(vr::SETPOINT),
             values.slope(vr::MEASUREMENT),
         );
-        values.set_rate(vr::OUTPUT, rates.u);
+        let u = values.real(vr::OUTPUT);
+        values.set_rate(vr::OUTPUT, self.actuator.output_rate(u, rates.u, values));
         values.set_rate(vr::ESTIMATE, rates.d_hat);
         values.set_rate(vr::U_C, rates.u_c);
     }
@@ -173,6 +323,7 @@ impl Model for SisoSpecController {
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<Step, String> {
         step_siso(
             &mut self.controller,
+            &mut self.actuator,
             t,
             h,
             values,
@@ -181,6 +332,7 @@ impl Model for SisoSpecController {
     }
 
     fn tune(&mut self, _: &SisoControllerSpec, values: &Values) -> Result<(), String> {
+        self.actuator.configure(values)?;
         let mut d = self.controller.design().clone();
         d.lambda = values.real(vr::LAMBDA);
         d.q_tau = values.real(vr::Q_TAU);
@@ -188,5 +340,11 @@ impl Model for SisoSpecController {
         self.controller.retune(d).map_err(|e| e.to_string())
     }
 
-    quell_fmu::persist_via!(controller);
+    fn save_state(&self, out: &mut Vec<f64>) {
+        save_with_limiter(&self.controller, &self.actuator.limiter, out);
+    }
+
+    fn load_state(&mut self, state: &[f64]) -> Result<(), String> {
+        load_with_limiter(&mut self.controller, &mut self.actuator.limiter, state)
+    }
 }

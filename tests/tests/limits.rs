@@ -1,0 +1,152 @@
+//! Actuator limits and anti-windup in the SISO controller FMUs: limits that never bind leave
+//! every trace bit for bit as without them; the applied input respects the range and the rate
+//! limit; with anti-windup the DOB estimate stays the injected disturbance in saturation
+//! (the naive clamp's drifts); bad limits are refused naming the parameter; the spec's
+//! `[limits]` become the FMU's start values.
+
+use quell_tests::{fmu_dir, root};
+use quell_validate::master::Coupling;
+use quell_validate::scenario::{RunOptions, Scenario};
+
+fn scenario(name: &str) -> Scenario {
+    Scenario::load(&root().join(name)).unwrap()
+}
+
+fn with(
+    case: &quell_validate::scenario::Case,
+    settings: &[(&str, toml::Value)],
+) -> quell_validate::scenario::Case {
+    let mut c = case.clone();
+    for (k, v) in settings {
+        c.parameters.insert(k.to_string(), v.clone());
+    }
+    c
+}
+
+#[test]
+fn limits_that_never_bind_change_nothing_bit_for_bit() {
+    let s = scenario("tests/scenarios/closed_loop_short.toml");
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let wide = [
+        ("controller.u_min", toml::Value::Float(-1e6)),
+        ("controller.u_max", toml::Value::Float(1e6)),
+        ("controller.rate_max", toml::Value::Float(1e9)),
+    ];
+    for case in &s.cases {
+        for coupling in [Coupling::Hold, Coupling::Ramp] {
+            let options = RunOptions {
+                coupling: Some(coupling),
+                ..RunOptions::default()
+            };
+            let free = s.run_case(case, &fmus, &options).unwrap();
+            let limited = s.run_case(&with(case, &wide), &fmus, &options).unwrap();
+            assert_eq!(free.trace.rows.len(), limited.trace.rows.len());
+            for (a, b) in free.trace.rows.iter().zip(&limited.trace.rows) {
+                let bits = |r: &Vec<f64>| r.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(a),
+                    bits(b),
+                    "{} {coupling:?} at t = {}",
+                    case.name,
+                    a[0]
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn the_applied_input_respects_range_and_rate() {
+    let s = scenario("validate/scenarios/windup_conical.toml");
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let case = with(
+        s.case("maadc_aw").unwrap(),
+        &[("controller.rate_max", toml::Value::Float(0.002))],
+    );
+    for coupling in [Coupling::Hold, Coupling::Ramp] {
+        let options = RunOptions {
+            coupling: Some(coupling),
+            ..RunOptions::default()
+        };
+        let r = s.run_case(&case, &fmus, &options).unwrap();
+        let u = r.trace.column("controller.u").unwrap();
+        assert!(u.iter().all(|x| (0.0..=0.1).contains(x)), "{coupling:?}");
+        let h = s.step;
+        let steepest = u
+            .windows(2)
+            .map(|w| (w[1] - w[0]).abs() / h)
+            .fold(0.0, f64::max);
+        assert!(steepest <= 0.002 * (1.0 + 1e-9), "{coupling:?}: {steepest}");
+        // The rate limit binds: the valve needs 50 s to open fully.
+        assert!(steepest > 0.0019, "{coupling:?}: {steepest}");
+    }
+}
+
+#[test]
+fn with_anti_windup_the_estimate_stays_the_disturbance_in_saturation() {
+    let s = scenario("validate/scenarios/windup_conical.toml");
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let at = |case: &str, t: f64, column: &str| {
+        let r = s
+            .run_case(s.case(case).unwrap(), &fmus, &RunOptions::default())
+            .unwrap();
+        let time = r.trace.time();
+        let i = time.iter().position(|x| (x - t).abs() < 1e-9).unwrap();
+        r.trace.column(column).unwrap()[i]
+    };
+    // Saturated at u = 0.1 through the pulse d1 = -0.12 (150-250 s).
+    assert_eq!(at("maadc_aw", 240.0, "controller.u"), 0.1);
+    let aw = at("maadc_aw", 240.0, "controller.d_hat");
+    let naive = at("maadc_naive", 240.0, "controller.d_hat");
+    assert!((aw + 0.12).abs() < 1e-6, "{aw}");
+    assert!((naive + 0.12).abs() > 0.2, "{naive}");
+}
+
+#[test]
+fn bad_limits_are_refused_naming_the_parameter() {
+    let s = scenario("tests/scenarios/closed_loop_short.toml");
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let bad = with(
+        s.case("imc").unwrap(),
+        &[
+            ("controller.u_min", toml::Value::Float(1.0)),
+            ("controller.u_max", toml::Value::Float(0.0)),
+        ],
+    );
+    let e = s
+        .run_case(&bad, &fmus, &RunOptions::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("u_min") && e.contains("u_max"), "{e}");
+}
+
+#[test]
+fn a_spec_s_limits_are_the_fmu_s_start_values() {
+    use quell_controllers::{SisoControllerSpec, SisoSpecController};
+    use quell_fmu::Config as _;
+    let text = std::fs::read_to_string(root().join("fmu/specs/test_problem_b_aadc.toml")).unwrap();
+    let text = format!(
+        "{text}\n[limits]\nu_min = -2.0\nu_max = 3.5\nrate_max = 0.5\nanti_windup = false\n"
+    );
+    let spec = SisoControllerSpec::parse(&text).unwrap();
+    let md = quell_fmu::describe::model_description::<SisoSpecController>(&spec, None);
+    let start = |name: &str| {
+        let v = md
+            .model_variables
+            .variables
+            .iter()
+            .find(|v| v.name == name)
+            .unwrap_or_else(|| panic!("no {name}"));
+        (
+            v.real.as_ref().and_then(|r| r.start),
+            v.boolean.as_ref().and_then(|b| b.start),
+        )
+    };
+    assert_eq!(start("u_min").0, Some(-2.0));
+    assert_eq!(start("u_max").0, Some(3.5));
+    assert_eq!(start("rate_max").0, Some(0.5));
+    assert_eq!(start("anti_windup").1, Some(false));
+    let bad = text.replace("u_max = 3.5", "u_max = -3.5");
+    let e = SisoControllerSpec::parse(&bad).unwrap_err();
+    assert!(e.contains("limits"), "{e}");
+}
