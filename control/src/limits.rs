@@ -88,6 +88,104 @@ impl Limiter {
     }
 }
 
+/// The inputs applied at `t` for the raw vector `raw` under per-input `limits`, keeping the
+/// direction of the move: each input's range is its magnitude range intersected with its
+/// rate limit around the value applied last, and the applied vector is
+/// `last + α·(raw − last)` with the largest α ∈ [0, 1] that keeps every input in its range
+/// (so a decoupling controller's input direction survives saturation). Before any value was
+/// applied, each input is clamped on its own. Where nothing binds, `out` is `raw` bit for
+/// bit; the return value is α.
+pub fn limit_vector(
+    limits: &[Limits],
+    limiters: &[Limiter],
+    t: f64,
+    raw: &[f64],
+    out: &mut [f64],
+) -> f64 {
+    let range = |j: usize| -> (f64, f64) {
+        let l = &limits[j];
+        let (mut lo, mut hi) = (l.u_min, l.u_max);
+        if let Some((t_last, u_last)) = limiters[j].last {
+            let room = l.rate_max * (t - t_last).max(0.0);
+            if room.is_finite() {
+                lo = lo.max(u_last - room);
+                hi = hi.min(u_last + room);
+            }
+        }
+        (lo, hi.max(lo))
+    };
+    let mut alpha: f64 = 1.0;
+    for (j, &u) in raw.iter().enumerate() {
+        let (lo, hi) = range(j);
+        let Some((_, last)) = limiters[j].last else {
+            continue;
+        };
+        let anchor = last.clamp(lo, hi);
+        let a = if u > hi && u != anchor {
+            (hi - anchor) / (u - anchor)
+        } else if u < lo && u != anchor {
+            (lo - anchor) / (u - anchor)
+        } else {
+            1.0
+        };
+        alpha = alpha.min(a.clamp(0.0, 1.0));
+    }
+    for (j, (&u, o)) in raw.iter().zip(out.iter_mut()).enumerate() {
+        let (lo, hi) = range(j);
+        *o = match limiters[j].last {
+            _ if alpha == 1.0 && (lo..=hi).contains(&u) => u,
+            Some((_, last)) => {
+                let anchor = last.clamp(lo, hi);
+                (anchor + alpha * (u - anchor)).clamp(lo, hi)
+            }
+            None => u.clamp(lo, hi),
+        };
+    }
+    alpha
+}
+
+/// The slopes the applied inputs `applied` ramp at over a step of `h` (the last step's size
+/// when None) for the raw `slopes`: the vector scaled by the largest β ∈ [0, 1] that keeps
+/// every slope within ±rate_max and every ramp inside its range at the step's end. Where
+/// nothing binds, `out` is `slopes` bit for bit; returns β.
+pub fn limit_slopes(
+    limits: &[Limits],
+    limiters: &[Limiter],
+    applied: &[f64],
+    slopes: &[f64],
+    h: Option<f64>,
+    out: &mut [f64],
+) -> f64 {
+    let mut beta: f64 = 1.0;
+    for (j, (&u, &s)) in applied.iter().zip(slopes).enumerate() {
+        let l = &limits[j];
+        let step = h.unwrap_or(limiters[j].step);
+        let mut hi = l.rate_max;
+        let mut lo = -l.rate_max;
+        if step > 0.0 {
+            let (up, down) = ((l.u_max - u) / step, (l.u_min - u) / step);
+            if up.is_finite() {
+                hi = hi.min(up);
+            }
+            if down.is_finite() {
+                lo = lo.max(down);
+            }
+        }
+        let b = if s > hi {
+            hi.max(0.0) / s
+        } else if s < lo {
+            lo.min(0.0) / s
+        } else {
+            1.0
+        };
+        beta = beta.min(b.clamp(0.0, 1.0));
+    }
+    for (o, &s) in out.iter_mut().zip(slopes) {
+        *o = if beta == 1.0 { s } else { beta * s };
+    }
+    beta
+}
+
 impl Persist for Limiter {
     fn save(&self, out: &mut Vec<f64>) {
         match self.last {
@@ -149,6 +247,47 @@ mod tests {
         assert!((l.slope(&L, 0.0, -1.0, Some(0.1)) - 0.0).abs() < 1e-15);
         // Without h, the last step's size.
         assert!((l.slope(&L, 0.95, 1.0, None) - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_vector_keeps_its_direction_when_one_input_saturates() {
+        let limits = [L, L];
+        let mut limiters = [Limiter::default(); 2];
+        let mut out = [0.0; 2];
+        // Nothing applied yet: each input clamped on its own.
+        limit_vector(&limits, &limiters, 0.0, &[2.0, 0.5], &mut out);
+        assert_eq!(out, [1.0, 0.5]);
+        let wide = [Limits {
+            rate_max: f64::MAX,
+            ..L
+        }; 2];
+        for (l, u) in limiters.iter_mut().zip([0.2, 0.2]) {
+            l.record(0.0, u, 0.1);
+        }
+        // From (0.2, 0.2) towards (1.8, 0.6): u1 reaches 1.0 at α = 0.5, u2 moves half way.
+        let alpha = limit_vector(&wide, &limiters, 0.1, &[1.8, 0.6], &mut out);
+        assert!((alpha - 0.5).abs() < 1e-15);
+        assert!(
+            (out[0] - 1.0).abs() < 1e-15 && (out[1] - 0.4).abs() < 1e-15,
+            "{out:?}"
+        );
+        // Inside the box: the raw vector bit for bit.
+        assert_eq!(
+            limit_vector(&wide, &limiters, 0.1, &[0.1 + 0.2, 0.7], &mut out),
+            1.0
+        );
+        assert_eq!(out, [0.1 + 0.2, 0.7]);
+        // Slopes scaled together: the first would leave the range within the step.
+        let beta = limit_slopes(
+            &wide,
+            &limiters,
+            &[0.9, 0.5],
+            &[2.0, 1.0],
+            Some(0.1),
+            &mut out,
+        );
+        assert!((beta - 0.5).abs() < 1e-12);
+        assert!((out[0] - 1.0).abs() < 1e-12 && (out[1] - 0.5).abs() < 1e-12);
     }
 
     #[test]

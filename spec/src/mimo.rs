@@ -105,6 +105,8 @@ pub struct MimoController {
     pub max_substep: Option<f64>,
     /// Optional command modifier applied to every setpoint (§5.5.2 (B)).
     pub prefilter: Option<Prefilter>,
+    /// Actuator limits per plant input.
+    pub limits: crate::limits::MimoLimitsSpec,
 }
 
 #[derive(Deserialize)]
@@ -126,6 +128,8 @@ struct MimoControllerToml {
     max_substep: Option<f64>,
     #[serde(default)]
     prefilter: Option<Prefilter>,
+    #[serde(default)]
+    limits: crate::limits::MimoLimitsSpec,
 }
 
 fn positive_list(item: &str, values: &[f64]) -> Result<()> {
@@ -269,11 +273,13 @@ impl SpecBody for MimoController {
             dob_structure: t.dob_structure,
             max_substep: t.max_substep,
             prefilter: t.prefilter,
+            limits: t.limits,
         })
     }
 
     fn check(&self) -> Result<()> {
         let n = self.loops();
+        self.limits.check("limits", self.model.inputs.len())?;
         if self.model.inputs.len() != n {
             return Err(SpecError::new(
                 "inputs",

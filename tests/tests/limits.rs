@@ -150,3 +150,45 @@ fn a_spec_s_limits_are_the_fmu_s_start_values() {
     let e = SisoControllerSpec::parse(&bad).unwrap_err();
     assert!(e.contains("limits"), "{e}");
 }
+
+#[test]
+fn mimo_limits_that_never_bind_change_nothing_and_binding_ones_hold() {
+    let s = scenario("validate/scenarios/windup_four_tank.toml");
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let free = s.case("free").unwrap();
+    let names: Vec<(String, f64)> = ["u1", "u2"]
+        .iter()
+        .flat_map(|u| {
+            [
+                (format!("direct.u_min_{u}"), -1e6),
+                (format!("direct.u_max_{u}"), 1e6),
+                (format!("direct.rate_max_{u}"), 1e9),
+            ]
+        })
+        .collect();
+    let wide: Vec<(&str, toml::Value)> = names
+        .iter()
+        .map(|(k, v)| (k.as_str(), toml::Value::Float(*v)))
+        .collect();
+    for coupling in [Coupling::Hold, Coupling::Ramp] {
+        let options = RunOptions {
+            coupling: Some(coupling),
+            ..RunOptions::default()
+        };
+        let a = s.run_case(free, &fmus, &options).unwrap();
+        let b = s.run_case(&with(free, &wide), &fmus, &options).unwrap();
+        for (x, y) in a.trace.rows.iter().zip(&b.trace.rows) {
+            let bits = |r: &Vec<f64>| r.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(x), bits(y), "{coupling:?} at t = {}", x[0]);
+        }
+        for case in ["aw", "aw_direction", "naive"] {
+            let r = s.run_case(s.case(case).unwrap(), &fmus, &options).unwrap();
+            for u in ["plant.u1", "plant.u2"] {
+                let v = r.trace.column(u).unwrap();
+                assert!(v.iter().all(|x| (-4.0..=4.0).contains(x)), "{case} {u}");
+            }
+            let u1 = r.trace.column("plant.u1").unwrap();
+            assert!(u1.contains(&4.0), "{case}: the limit binds");
+        }
+    }
+}

@@ -7,9 +7,17 @@
 //! `e_<output>` (the IMC errors r − y + G_m u). The filter time constants of the
 //! decoupling kinds are the parameters `lambda_<output>`; with a DOB, `dob_lambda_<output>`
 //! and `dob_enabled` (false: the same FMU runs as IMC alone) are parameters too, and the
-//! estimates are outputs `d_hat_<input>`.
+//! estimates are outputs `d_hat_<input>`. Actuator limits are the parameters
+//! `u_min_<input>`, `u_max_<input>`, `rate_max_<input>` (a spec's `[limits]` gives their start
+//! values), `anti_windup` (the internal model and the DOB see the applied inputs) and
+//! `keep_direction` (the applied vector keeps the direction of the controller's move,
+//! [`quell_control::limits::limit_vector`], instead of each input being clamped on its own;
+//! `validate/scenarios/windup_four_tank.toml` shows why clamping is the default with a
+//! dynamic decoupler).
 
-use quell_control::mimo_imc::MimoImc;
+use quell_control::limits::{limit_slopes, limit_vector, Limiter, Limits};
+use quell_control::mimo_imc::{MimoApplied, MimoImc};
+use quell_control::persist::{Persist, Reader};
 use quell_fmu::{Model, ModelInfo, Setup, Step, Values, Variable};
 use quell_spec::mimo::{MimoController, MimoKind};
 use quell_spec::Spec;
@@ -25,7 +33,12 @@ mod vr {
     pub const LAMBDA: u32 = 400;
     pub const ESTIMATE: u32 = 500;
     pub const DOB_LAMBDA: u32 = 600;
+    pub const U_MIN: u32 = 700;
+    pub const U_MAX: u32 = 800;
+    pub const RATE_MAX: u32 = 900;
     pub const DOB_ENABLED: u32 = 0;
+    pub const ANTI_WINDUP: u32 = 1;
+    pub const KEEP_DIRECTION: u32 = 2;
 }
 
 fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
@@ -98,6 +111,56 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
             "Use the MIMO DOB (false = IMC alone)",
         ));
     }
+    for (j, u) in body.model.inputs.iter().enumerate() {
+        let l = body.limits.limits(j);
+        let j = j as u32;
+        v.push(
+            Variable::real_parameter(
+                format!("u_min_{u}"),
+                vr::U_MIN + j,
+                l.u_min,
+                format!("Lowest {u} (actuator limit)"),
+            )
+            .tunable(),
+        );
+        v.push(
+            Variable::real_parameter(
+                format!("u_max_{u}"),
+                vr::U_MAX + j,
+                l.u_max,
+                format!("Highest {u} (actuator limit)"),
+            )
+            .tunable(),
+        );
+        v.push(
+            Variable::real_parameter(
+                format!("rate_max_{u}"),
+                vr::RATE_MAX + j,
+                l.rate_max,
+                format!("Largest rate of change of {u}, per second"),
+            )
+            .min(f64::MIN_POSITIVE)
+            .tunable(),
+        );
+    }
+    v.push(
+        Variable::boolean_parameter(
+            "anti_windup",
+            vr::ANTI_WINDUP,
+            body.limits.anti_windup,
+            "The internal model and the DOB see the applied (limited) inputs; false: the naive clamp after the controller",
+        )
+        .tunable(),
+    );
+    v.push(
+        Variable::boolean_parameter(
+            "keep_direction",
+            vr::KEEP_DIRECTION,
+            body.limits.keep_direction,
+            "With anti-windup, scale the move of the whole input vector to keep its direction instead of clamping each input",
+        )
+        .tunable(),
+    );
     if body.kind != MimoKind::ImcMatrix {
         for (i, (y, l)) in body.model.outputs.iter().zip(&body.lambda).enumerate() {
             v.push(
@@ -116,6 +179,12 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
     v
 }
 
+/// Whether the applied input vector keeps the direction of the move (anti-windup and
+/// `keep_direction` both on).
+fn keeps_direction(values: &Values) -> bool {
+    values.boolean(vr::ANTI_WINDUP) && values.boolean(vr::KEEP_DIRECTION)
+}
+
 /// The spec-driven MIMO IMC controller.
 #[derive(Debug, Clone)]
 pub struct MimoSpecController {
@@ -128,13 +197,87 @@ pub struct MimoSpecController {
     y: Vec<f64>,
     dr: Vec<f64>,
     dy: Vec<f64>,
+    /// Per plant input: the limits in force, the limiters, and work buffers for the raw and
+    /// applied values and slopes of u and u_c.
+    limits: Vec<Limits>,
+    limiters: Vec<Limiter>,
+    raw: Vec<f64>,
+    raw_c: Vec<f64>,
+    raw_s: Vec<f64>,
+    raw_cs: Vec<f64>,
+    applied: Vec<f64>,
+    applied_c: Vec<f64>,
+    applied_s: Vec<f64>,
+    applied_cs: Vec<f64>,
 }
 
 impl MimoSpecController {
+    /// Reads the limit parameters, or says which is unusable.
+    fn configure(&mut self, spec: &MimoControllerSpec, values: &Values) -> Result<(), String> {
+        for (j, name) in spec.body.model.inputs.iter().enumerate() {
+            let j32 = j as u32;
+            let l = Limits {
+                u_min: values.real(vr::U_MIN + j32),
+                u_max: values.real(vr::U_MAX + j32),
+                rate_max: values.real(vr::RATE_MAX + j32),
+            };
+            if let Some(why) = l.problem() {
+                return Err(format!("actuator limits of {name}: {why}"));
+            }
+            self.limits[j] = l;
+        }
+        Ok(())
+    }
+
+    /// The slopes of the applied inputs (`self.applied`) for the raw ones in `self.raw_s`
+    /// over a step of `h` (None: as long as the last), into `self.applied_s`.
+    fn limit_rates(&mut self, h: Option<f64>, keep_direction: bool) {
+        if keep_direction {
+            limit_slopes(
+                &self.limits,
+                &self.limiters,
+                &self.applied,
+                &self.raw_s,
+                h,
+                &mut self.applied_s,
+            );
+        } else {
+            for j in 0..self.raw_s.len() {
+                self.applied_s[j] =
+                    self.limiters[j].slope(&self.limits[j], self.applied[j], self.raw_s[j], h);
+            }
+        }
+    }
+
+    /// The applied plant inputs at `t` for the raw ones in `self.raw` (into `self.applied`):
+    /// the direction of the move kept, or each input clamped on its own; whether a limit
+    /// binds.
+    fn limit(&mut self, t: f64, keep_direction: bool) -> bool {
+        if keep_direction {
+            limit_vector(
+                &self.limits,
+                &self.limiters,
+                t,
+                &self.raw,
+                &mut self.applied,
+            );
+        } else {
+            for j in 0..self.raw.len() {
+                self.applied[j] = self.limiters[j].value(&self.limits[j], t, self.raw[j]);
+            }
+        }
+        self.raw
+            .iter()
+            .zip(&self.applied)
+            .any(|(a, b)| a.to_bits() != b.to_bits())
+    }
     /// The controller in continuous time with its ports labelled by value reference:
     /// inputs [r; y], outputs u, e and (with a DOB) D̂.
     pub fn continuous(&self) -> Result<quell_control::continuous::Labeled, String> {
         use quell_control::continuous::selection;
+        if self.limits.iter().any(|l| *l != Limits::NONE) {
+            return Err("the controller's actuator limits are set; the continuous-time reference covers unlimited loops only".into());
+        }
         let n = self.n;
         let block = self.imc.continuous().map_err(|e| e.to_string())?;
         let width = block.outputs() + block.inputs();
@@ -232,13 +375,15 @@ impl Model for MimoSpecController {
     }
 
     fn tune(&mut self, spec: &MimoControllerSpec, values: &Values) -> Result<(), String> {
+        self.configure(spec, values)?;
         let tuned = Self::build(spec, values)?;
         self.imc.retune(&tuned).map_err(|e| e.to_string())
     }
 
     fn new(spec: &MimoControllerSpec, values: &Values, _: &Setup) -> Result<Self, String> {
         let n = spec.body.loops();
-        Ok(Self {
+        let m = spec.body.model.inputs.len();
+        let mut c = Self {
             imc: Self::build(spec, values)?,
             n,
             dob: !spec.body.dob_lambda.is_empty(),
@@ -246,15 +391,25 @@ impl Model for MimoSpecController {
             y: vec![0.0; n],
             dr: vec![0.0; n],
             dy: vec![0.0; n],
-        })
+            limits: vec![Limits::NONE; m],
+            limiters: vec![Limiter::default(); m],
+            raw: vec![0.0; m],
+            raw_c: vec![0.0; m],
+            raw_s: vec![0.0; m],
+            raw_cs: vec![0.0; m],
+            applied: vec![0.0; m],
+            applied_c: vec![0.0; m],
+            applied_s: vec![0.0; m],
+            applied_cs: vec![0.0; m],
+        };
+        c.configure(spec, values)?;
+        Ok(c)
     }
 
     fn calculate_outputs(&mut self, t: f64, values: &mut Values) {
         self.read(values);
         let out = self.imc.outputs(t, &self.r, &self.y);
-        for (j, u) in out.u.iter().enumerate() {
-            values.set_real(vr::OUTPUT + j as u32, *u);
-        }
+        self.raw.copy_from_slice(out.u);
         for (i, e) in out.e.iter().enumerate() {
             values.set_real(vr::ERROR + i as u32, *e);
         }
@@ -263,14 +418,16 @@ impl Model for MimoSpecController {
                 values.set_real(vr::ESTIMATE + j as u32, *d);
             }
         }
+        self.limit(t, keeps_direction(values));
+        for (j, u) in self.applied.iter().enumerate() {
+            values.set_real(vr::OUTPUT + j as u32, *u);
+        }
     }
 
     fn calculate_output_rates(&mut self, t: f64, values: &mut Values) {
         self.read(values);
         let out = self.imc.rates(t, &self.r, &self.y, &self.dr, &self.dy);
-        for (j, u) in out.u.iter().enumerate() {
-            values.set_rate(vr::OUTPUT + j as u32, *u);
-        }
+        self.raw_s.copy_from_slice(out.u);
         for (i, e) in out.e.iter().enumerate() {
             values.set_rate(vr::ERROR + i as u32, *e);
         }
@@ -279,16 +436,63 @@ impl Model for MimoSpecController {
                 values.set_rate(vr::ESTIMATE + j as u32, *d);
             }
         }
+        for (j, a) in self.applied.iter_mut().enumerate() {
+            *a = values.real(vr::OUTPUT + j as u32);
+        }
+        self.limit_rates(None, keeps_direction(values));
+        for (j, s) in self.applied_s.iter().enumerate() {
+            values.set_rate(vr::OUTPUT + j as u32, *s);
+        }
     }
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<Step, String> {
         let ramp = self.read(values);
+        let out = self.imc.outputs(t, &self.r, &self.y);
+        self.raw.copy_from_slice(out.u);
+        self.raw_c.copy_from_slice(out.u_c);
+        let anti_windup = values.boolean(vr::ANTI_WINDUP);
+        let mut binds = self.limit(t, keeps_direction(values));
+        if ramp {
+            let rates = self.imc.rates(t, &self.r, &self.y, &self.dr, &self.dy);
+            self.raw_s.copy_from_slice(rates.u);
+            self.raw_cs.copy_from_slice(rates.u_c);
+            self.limit_rates(Some(h), keeps_direction(values));
+            binds |= self
+                .raw_s
+                .iter()
+                .zip(&self.applied_s)
+                .any(|(a, b)| a.to_bits() != b.to_bits());
+        }
         let (dr, dy): (&[f64], &[f64]) = if ramp {
             (&self.dr, &self.dy)
         } else {
             (&[], &[])
         };
-        self.imc.advance(t, h, &self.r, &self.y, dr, dy, None);
+        let applied = if binds && anti_windup {
+            for j in 0..self.raw.len() {
+                self.applied_c[j] = self.raw_c[j] + (self.applied[j] - self.raw[j]);
+                if ramp {
+                    self.applied_cs[j] = self.raw_cs[j] + (self.applied_s[j] - self.raw_s[j]);
+                }
+            }
+            let (du_c, du): (&[f64], &[f64]) = if ramp {
+                (&self.applied_cs, &self.applied_s)
+            } else {
+                (&[], &[])
+            };
+            Some(MimoApplied {
+                u_c: &self.applied_c,
+                du_c,
+                u: &self.applied,
+                du,
+            })
+        } else {
+            None
+        };
+        self.imc.advance(t, h, &self.r, &self.y, dr, dy, applied);
+        for (l, u) in self.limiters.iter_mut().zip(&self.applied) {
+            l.record(t, *u, h);
+        }
         if self.imc.is_finite() {
             Ok(Step::Complete)
         } else {
@@ -299,5 +503,24 @@ impl Model for MimoSpecController {
         }
     }
 
-    quell_fmu::persist_via!(imc);
+    fn save_state(&self, out: &mut Vec<f64>) {
+        self.imc.save(out);
+        for l in &self.limiters {
+            l.save(out);
+        }
+    }
+
+    fn load_state(&mut self, state: &[f64]) -> Result<(), String> {
+        let mut reader = Reader::new(state);
+        let mut imc = self.imc.clone();
+        let mut limiters = self.limiters.clone();
+        imc.load(&mut reader).map_err(|e| e.to_string())?;
+        for l in &mut limiters {
+            l.load(&mut reader).map_err(|e| e.to_string())?;
+        }
+        reader.finish().map_err(|e| e.to_string())?;
+        self.imc = imc;
+        self.limiters = limiters;
+        Ok(())
+    }
 }
