@@ -70,6 +70,7 @@ fn the_expression_and_built_in_paths_give_the_same_closed_loop_trace() {
             tau: 0.02,
             dob: true,
             limits: None,
+            anti_windup: true,
         };
         let mut c = NonlinearMaadc::new(model.clone(), design, &x0, Tolerance::default()).unwrap();
         let mut x = x0.clone();

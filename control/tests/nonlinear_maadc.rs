@@ -16,6 +16,7 @@ fn run(dob: bool, d: f64, setpoint: f64, h: f64, stop: f64) -> Vec<(f64, f64, f6
         tau: 0.02,
         dob,
         limits: None,
+        anti_windup: true,
     };
     let mut c = NonlinearMaadc::new(model.clone(), design, &x0, Tolerance::default()).unwrap();
     let mut x = x0.clone();
@@ -100,6 +101,7 @@ fn a_plant_at_rest_starts_with_no_estimate_and_its_steady_input() {
         tau: 0.02,
         dob: true,
         limits: None,
+        anti_windup: true,
     };
     let mut c = NonlinearMaadc::new(model.clone(), design, &x, Tolerance::default()).unwrap();
     let first = c.outputs(y_ss, y_ss);

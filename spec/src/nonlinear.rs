@@ -76,6 +76,9 @@ pub struct NonlinearController {
     pub region: RegionSpec,
     /// Build even if the zero dynamics are unstable at the operating point.
     pub allow_unstable_zero_dynamics: bool,
+    /// Plant-input range of the maadc kind (no rate limit: the input is computed inside the
+    /// controller's ODE).
+    pub limits: crate::limits::LimitsSpec,
 }
 
 #[derive(Deserialize)]
@@ -100,6 +103,8 @@ struct NonlinearControllerToml {
     region: RegionSpec,
     #[serde(default)]
     allow_unstable_zero_dynamics: bool,
+    #[serde(default)]
+    limits: crate::limits::LimitsSpec,
 }
 
 impl NonlinearController {
@@ -159,6 +164,7 @@ impl SpecBody for NonlinearController {
             operating_point: t.operating_point,
             region: t.region,
             allow_unstable_zero_dynamics: t.allow_unstable_zero_dynamics,
+            limits: t.limits,
         })
     }
 
@@ -175,6 +181,20 @@ impl SpecBody for NonlinearController {
             return Err(SpecError::new(
                 "tau",
                 format!("{}; expected a finite positive time constant", self.tau),
+            ));
+        }
+        self.limits.check("limits")?;
+        let limited = self.limits.u_min.is_some() || self.limits.u_max.is_some();
+        if self.limits.rate_max.is_some() {
+            return Err(SpecError::new(
+                "limits.rate_max",
+                "not supported by the nonlinear controllers: their plant input is computed inside the controller's ODE, which has no rate state; give u_min and u_max",
+            ));
+        }
+        if (limited || !self.limits.anti_windup) && self.kind != NonlinearKind::Maadc {
+            return Err(SpecError::new(
+                "limits",
+                "applies to kind maadc only (the other kinds estimate, they do not drive the plant)",
             ));
         }
         match (self.kind, self.lambda) {

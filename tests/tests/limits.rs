@@ -192,3 +192,69 @@ fn mimo_limits_that_never_bind_change_nothing_and_binding_ones_hold() {
         }
     }
 }
+
+#[test]
+fn nonlinear_limits_never_binding_change_nothing_and_anti_windup_recovers() {
+    let s = scenario("validate/scenarios/windup_cstr.toml");
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let free = s.case("free").unwrap();
+    let wide = [
+        ("controller.u_min", toml::Value::Float(-1e6)),
+        ("controller.u_max", toml::Value::Float(1e6)),
+    ];
+    let a = s.run_case(free, &fmus, &RunOptions::default()).unwrap();
+    let b = s
+        .run_case(&with(free, &wide), &fmus, &RunOptions::default())
+        .unwrap();
+    for (x, y) in a.trace.rows.iter().zip(&b.trace.rows) {
+        let bits = |r: &Vec<f64>| r.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(x), bits(y), "at t = {}", x[0]);
+    }
+    let end = |case: &str| {
+        let r = s
+            .run_case(s.case(case).unwrap(), &fmus, &RunOptions::default())
+            .unwrap();
+        let u = r.trace.column("controller.u").unwrap();
+        assert!(u.iter().all(|x| (0.0..=0.75).contains(x)), "{case}");
+        let y = r.trace.column("plant.y").unwrap();
+        let d = r.trace.column("controller.d_hat_u").unwrap();
+        (*y.last().unwrap(), *d.last().unwrap())
+    };
+    let (y_aw, d_aw) = end("aw");
+    let (y_naive, d_naive) = end("naive");
+    assert!((y_aw - 0.65).abs() < 1e-6, "{y_aw}");
+    assert!(d_aw.abs() < 1e-6, "{d_aw}");
+    assert!(y_naive > 0.67, "{y_naive}");
+    assert!(d_naive < -100.0, "{d_naive}");
+}
+
+#[test]
+fn nonlinear_specs_take_a_range_on_maadc_only() {
+    use quell_package::{check_spec, SpecKind};
+    let read = |name: &str| std::fs::read_to_string(root().join("fmu/specs").join(name)).unwrap();
+    let label = std::path::Path::new("spec.toml");
+    let maadc = read("cstr_maadc.toml");
+    check_spec(
+        SpecKind::Controller,
+        label,
+        &format!("{maadc}\n[limits]\nu_min = 0.0\nu_max = 0.75\n"),
+    )
+    .unwrap();
+    let e = check_spec(
+        SpecKind::Controller,
+        label,
+        &format!("{maadc}\n[limits]\nrate_max = 1.0\n"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("limits.rate_max"), "{e}");
+    let observer = read("cstr_observer_dob.toml");
+    let e = check_spec(
+        SpecKind::Controller,
+        label,
+        &format!("{observer}\n[limits]\nu_max = 1.0\n"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("maadc only"), "{e}");
+}

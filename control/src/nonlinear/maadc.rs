@@ -25,7 +25,12 @@
 //!
 //! **Limits.** With an input range, the plant input is u_a = clamp(u_c − D̂) inside the ODE;
 //! the internal model is driven by u_a + D̂ and the u filter by u_a, so saturation is not
-//! seen as a disturbance and the inverse is evaluated with the limited input.
+//! seen as a disturbance and the inverse is evaluated with the limited input. With
+//! `anti_windup = false` (the naive clamp) they see u_c and u_c − D̂ and only the output is
+//! clamped. While the input is limited (with anti-windup) the IMC filter is conditioned: it
+//! follows the model's realized output, so that filter and model stay consistent (the
+//! inverse matches the r-th derivative only, and would otherwise keep any offset the
+//! saturation made); relative degree 1, the CSTR's, is supported.
 
 use super::integrate::{IntegrationError, Integrator, Tolerance};
 use super::lie::{lie_f, lie_g_lie_f};
@@ -46,6 +51,9 @@ pub struct NonlinearMaadcDesign {
     pub dob: bool,
     /// The plant input range (u_min, u_max), if limited.
     pub limits: Option<(f64, f64)>,
+    /// With limits: the internal model and the DOB see the applied input (true), or the
+    /// unlimited u_c and u_c − D̂ while only the output is clamped (false, the naive clamp).
+    pub anti_windup: bool,
 }
 
 /// Signals of the controller (or their time derivatives) at one instant.
@@ -192,6 +200,13 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
                 expected: "the model's relative degree, between 1 and 3",
             });
         }
+        if design.limits.is_some() && design.relative_degree != 1 {
+            return Err(DesignError::Parameter {
+                name: "relative_degree",
+                value: design.relative_degree as f64,
+                expected: "1 with actuator limits (the anti-windup conditioning of the IMC filter is implemented for relative degree 1)",
+            });
+        }
         if let Some((lo, hi)) = design.limits {
             if !(lo.is_finite() && hi.is_finite() && lo < hi) {
                 return Err(DesignError::Parameter {
@@ -273,16 +288,27 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     fn field(&self, s: &[f64], setpoint: f64, y: f64, ds: &mut [f64]) {
         let (n, r) = self.parts();
         let out = self.signals(s, setpoint, y);
-        // The internal model sees the applied input plus the estimate (u_c when unlimited).
-        let model_input = if out.u == out.u_c - out.d_hat {
+        // The internal model sees the applied input plus the estimate (u_c when unlimited or
+        // for the naive clamp).
+        let raw = out.u_c - out.d_hat;
+        let model_input = if out.u == raw || !self.design.anti_windup {
             out.u_c
         } else {
             out.u + out.d_hat
         };
+        let filtered_input = if self.design.anti_windup { out.u } else { raw };
         let dz = self.model.derivative(&s[..n], &[model_input]);
         ds[..n].copy_from_slice(&dz);
         let e = setpoint - y + out.y_model;
         chain_derivative(e, &s[n..n + r], self.design.lambda, &mut ds[n..n + r]);
+        if self.design.anti_windup && out.u != raw {
+            // Conditioning: while the input is limited the IMC filter follows the model's
+            // realized output, so that filter and model stay consistent and the inverse
+            // resumes without an offset (the inverse matches derivatives only).
+            let zc = &s[..n];
+            ds[n] =
+                lie_f(&self.model, zc, 0, 1) + lie_g_lie_f(&self.model, zc, 0, 0, 0) * model_input;
+        }
         let zo = &s[n + r..2 * n + r];
         let v_hat = if self.design.dob {
             let yd = derivative_of_chain(y, &s[2 * n + r..2 * n + 2 * r], self.design.tau);
@@ -299,7 +325,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
             &mut ds[2 * n + r..2 * n + 2 * r],
         );
         chain_derivative(
-            out.u,
+            filtered_input,
             &s[2 * n + 2 * r..],
             self.design.tau,
             &mut ds[2 * n + 2 * r..],

@@ -52,7 +52,10 @@ mod vr {
     pub const Y_MODEL: u32 = 601;
     pub const LAMBDA: u32 = 602;
     pub const RTOL: u32 = 603;
+    pub const U_MIN: u32 = 604;
+    pub const U_MAX: u32 = 605;
     pub const DOB_ENABLED: u32 = 0;
+    pub const ANTI_WINDUP: u32 = 2;
     pub const PARAMETER: u32 = 1000;
     pub const INITIAL: u32 = 2000;
     /// Integer: internal integrator steps of the last doStep.
@@ -220,6 +223,24 @@ fn maadc_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Varia
             "Relative tolerance of the adaptive integrator",
         )
         .min(1e-15),
+        Variable::real_parameter(
+            "u_min",
+            vr::U_MIN,
+            spec.body.limits.limits().u_min,
+            "Lowest plant input (actuator limit)",
+        ),
+        Variable::real_parameter(
+            "u_max",
+            vr::U_MAX,
+            spec.body.limits.limits().u_max,
+            "Highest plant input (actuator limit)",
+        ),
+        Variable::boolean_parameter(
+            "anti_windup",
+            vr::ANTI_WINDUP,
+            spec.body.limits.anti_windup,
+            "The internal model and the DOB see the applied (limited) input; false: the naive clamp after the controller",
+        ),
     ];
     v.extend(parameter_variables(model, "Model: "));
     v.extend(initial_state_variables(
@@ -530,7 +551,18 @@ impl Model for NonlinearSpecController {
                     lambda: values.real(vr::LAMBDA),
                     tau: values.real(vr::TAU),
                     dob: values.boolean(vr::DOB_ENABLED),
-                    limits: None,
+                    limits: {
+                        let l = quell_control::limits::Limits {
+                            u_min: values.real(vr::U_MIN),
+                            u_max: values.real(vr::U_MAX),
+                            rate_max: f64::MAX,
+                        };
+                        if let Some(why) = l.problem() {
+                            return Err(format!("actuator limits: {why}"));
+                        }
+                        (l != quell_control::limits::Limits::NONE).then_some((l.u_min, l.u_max))
+                    },
+                    anti_windup: values.boolean(vr::ANTI_WINDUP),
                 };
                 Runtime::Maadc(
                     NonlinearMaadc::new(model.clone(), design, &initial(vr::INITIAL), tol)
