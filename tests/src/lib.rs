@@ -72,3 +72,15 @@ pub fn try_spec(kind: quell_package::SpecKind, text: &str) -> String {
         Err(e) => e.to_string(),
     }
 }
+
+/// Runs the packaged `quell` binary in `dir` with its own TMPDIR (`dir/tmp`).
+pub fn quell_in(dir: &std::path::Path, args: &[&str]) -> std::process::Output {
+    let tmp = dir.join("tmp");
+    std::fs::create_dir_all(&tmp).expect("a temporary folder");
+    std::process::Command::new(root().join("target/release/quell"))
+        .args(args)
+        .current_dir(dir)
+        .env("TMPDIR", &tmp)
+        .output()
+        .expect("quell runs")
+}

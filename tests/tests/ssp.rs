@@ -6,17 +6,10 @@
 use quell_tests::{fmu_dir, root};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Output;
 
 fn quell(dir: &Path, args: &[&str]) -> Output {
-    let tmp = dir.join("tmp");
-    std::fs::create_dir_all(&tmp).unwrap();
-    Command::new(root().join("target/release/quell"))
-        .args(args)
-        .current_dir(dir)
-        .env("TMPDIR", &tmp)
-        .output()
-        .expect("quell runs")
+    quell_tests::quell_in(dir, args)
 }
 
 fn ok(o: Output) -> Output {

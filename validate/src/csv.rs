@@ -42,14 +42,7 @@ pub fn partial_path(target: &Path) -> PathBuf {
 impl CsvWriter {
     /// A writer for `target` (created through a temporary file in the same folder).
     pub fn create(target: &Path) -> Result<Self, String> {
-        let temp = target.with_file_name(format!(
-            ".{}.{}.tmp",
-            target
-                .file_name()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_default(),
-            std::process::id()
-        ));
+        let temp = crate::run::temporary_beside(target);
         let file = std::fs::File::create(&temp)
             .map_err(|e| format!("{}: cannot create: {e}", target.display()))?;
         Ok(Self {

@@ -218,16 +218,11 @@ pub fn reference_metrics(
     case: &Case,
     fmus: &BTreeMap<String, Fmu>,
 ) -> Result<BTreeMap<String, Metrics>, ReferenceError> {
-    let mut parameters: BTreeMap<String, toml::Value> = scenario.parameters.clone();
-    parameters.extend(case.parameters.clone());
-    let mut signals: BTreeMap<String, Signal> = scenario.signals.clone();
-    signals.extend(case.signals.clone());
-    let connections: Vec<[String; 2]> = scenario
-        .connections
-        .iter()
-        .chain(&case.connections)
-        .cloned()
-        .collect();
+    let crate::scenario::CaseSetup {
+        parameters,
+        signals,
+        connections,
+    } = scenario.setup(case);
     // The FMUs the case uses: connected, driven or judged by a metric.
     let mut used: Vec<String> = Vec::new();
     let mut mention = |q: &str| -> Result<(), ReferenceError> {

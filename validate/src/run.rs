@@ -150,15 +150,21 @@ pub fn own_output_folder(out: &Path, force: bool) -> Result<(), RunError> {
     Ok(())
 }
 
-/// Writes `text` to `path` through a temporary file renamed into place.
-pub fn write_atomic(path: &Path, text: &str) -> Result<(), String> {
-    let temp = path.with_file_name(format!(
+/// The temporary file beside `path` that a write goes to before it is renamed into place
+/// (hidden, and named by this process).
+pub fn temporary_beside(path: &Path) -> std::path::PathBuf {
+    path.with_file_name(format!(
         ".{}.{}.tmp",
         path.file_name()
             .map(|s| s.to_string_lossy().into_owned())
             .unwrap_or_default(),
         std::process::id()
-    ));
+    ))
+}
+
+/// Writes `text` to `path` through a temporary file renamed into place.
+pub fn write_atomic(path: &Path, text: &str) -> Result<(), String> {
+    let temp = temporary_beside(path);
     std::fs::write(&temp, text)
         .and_then(|()| std::fs::rename(&temp, path))
         .map_err(|e| {

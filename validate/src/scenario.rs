@@ -240,6 +240,17 @@ pub struct Scenario {
     pub gershgorin: Vec<crate::gershgorin::GershgorinSpec>,
 }
 
+/// The parameters, signals and connections a case runs with.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaseSetup {
+    /// Parameters by "fmu.variable".
+    pub parameters: BTreeMap<String, toml::Value>,
+    /// Signals by "fmu.input".
+    pub signals: BTreeMap<String, Signal>,
+    /// Connections [from, to].
+    pub connections: Vec<[String; 2]>,
+}
+
 /// One case's sweep: (case name, label, (ω, metric value) pairs).
 pub type SweepSeries = (String, String, Vec<(f64, f64)>);
 
@@ -733,6 +744,34 @@ impl Scenario {
             master.record(r)?;
         }
         Ok(master)
+    }
+
+    /// What `case` runs with: the scenario's parameters, signals and connections with the
+    /// case's added or overriding.
+    pub fn setup(&self, case: &Case) -> CaseSetup {
+        let mut parameters = self.parameters.clone();
+        parameters.extend(case.parameters.clone());
+        let mut signals = self.signals.clone();
+        signals.extend(case.signals.clone());
+        let connections = self
+            .connections
+            .iter()
+            .chain(&case.connections)
+            .cloned()
+            .collect();
+        CaseSetup {
+            parameters,
+            signals,
+            connections,
+        }
+    }
+
+    /// The case called `name`, or an error listing the cases.
+    pub fn case_named(&self, name: &str) -> Result<&Case, ScenarioError> {
+        self.case(name).ok_or_else(|| {
+            let names: Vec<&str> = self.cases.iter().map(|c| c.name.as_str()).collect();
+            self.invalid(format!("no case \"{name}\" (cases: {})", names.join(", ")))
+        })
     }
 
     /// The communication step of `case` (its own, or the scenario's).

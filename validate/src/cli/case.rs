@@ -65,16 +65,7 @@ impl From<OrderArg> for Order {
 
 pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
     let scenario = Scenario::load(&args.scenario)?;
-    let case = scenario.case(&args.case).ok_or_else(|| {
-        let names: Vec<&str> = scenario.cases.iter().map(|c| c.name.as_str()).collect();
-        Failure::error(format!(
-            "{}: scenario {} has no case \"{}\" (cases: {})",
-            args.scenario.display(),
-            scenario.name,
-            args.case,
-            names.join(", ")
-        ))
-    })?;
+    let case = scenario.case_named(&args.case)?;
     let fmus = scenario.import(&args.fmus)?;
     for fmu in fmus.values() {
         super::simulate::check_description(fmu, false, quiet)?;

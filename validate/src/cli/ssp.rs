@@ -93,16 +93,7 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
 
 fn export(args: ExportArgs, quiet: bool) -> Result<(), Failure> {
     let scenario = Scenario::load(&args.scenario)?;
-    let case = scenario.case(&args.case).ok_or_else(|| {
-        let names: Vec<&str> = scenario.cases.iter().map(|c| c.name.as_str()).collect();
-        Failure::error(format!(
-            "{}: scenario {} has no case \"{}\" (cases: {})",
-            args.scenario.display(),
-            scenario.name,
-            args.case,
-            names.join(", ")
-        ))
-    })?;
+    let case = scenario.case_named(&args.case)?;
     let binary_dir = std::env::current_exe()
         .ok()
         .and_then(|exe| exe.parent().map(PathBuf::from))

@@ -5,7 +5,6 @@
 use super::ssd::{Component, Connection, Connector, ConnectorType, Parameter, ParameterValue, Ssd};
 use crate::import::Fmu;
 use crate::scenario::{Case, Scenario};
-use crate::signal::Signal;
 use quell_modeldescription::{Causality, ScalarType};
 use quell_spec::source::{SignalSourceSpec, SourceOutput};
 use std::collections::BTreeMap;
@@ -87,16 +86,11 @@ pub fn export(
 ) -> Result<Exported, ExportError> {
     let fail = |m: String| ExportError::Case(scenario.name.clone(), case.name.clone(), m);
     let fmus = scenario.import(fmu_dir)?;
-    let mut parameters = scenario.parameters.clone();
-    parameters.extend(case.parameters.clone());
-    let mut signals: BTreeMap<String, Signal> = scenario.signals.clone();
-    signals.extend(case.signals.clone());
-    let connections: Vec<[String; 2]> = scenario
-        .connections
-        .iter()
-        .chain(&case.connections)
-        .cloned()
-        .collect();
+    let crate::scenario::CaseSetup {
+        parameters,
+        signals,
+        connections,
+    } = scenario.setup(case);
     // The FMUs the case uses: connected or driven by a signal.
     let mut used: Vec<String> = Vec::new();
     for q in connections.iter().flatten().chain(signals.keys()) {
@@ -297,14 +291,7 @@ pub fn export(
         coupling: Some(experiment.coupling.to_string()),
     };
     entries.insert(0, ("SystemStructure.ssd".into(), ssd.to_xml().into_bytes()));
-    let temp = target.with_file_name(format!(
-        ".{}.{}.tmp",
-        target
-            .file_name()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default(),
-        std::process::id()
-    ));
+    let temp = crate::run::temporary_beside(target);
     quell_fmu::package::write_archive(&temp, &entries)
         .map_err(|e| ExportError::Write(e.to_string()))?;
     std::fs::rename(&temp, target).map_err(|e| {
