@@ -1,8 +1,8 @@
 //! The `quell` command line: one binary, one subcommand per job, built on clap.
 //!
 //! Exit codes: 0 success; 1 a claim, an assertion or a check failed (in `run`, also a case
-//! whose FMU failed); 2 an error (bad input, a failed simulation in `case` or `simulate`, a
-//! usage error).
+//! whose FMU failed; in `sweep`, more samples failing an assertion than it allows); 2 an error
+//! (bad input, a failed simulation in `case`, `simulate` or `ssp run`, a usage error).
 
 mod case;
 mod inspect;
@@ -15,7 +15,7 @@ mod sweep;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
-const EXIT_CODES: &str = "Exit codes: 0 success, 1 a claim, assertion or check failed (in `run`, also a case whose FMU failed: every case asserts it runs), 2 error (bad input, a failed simulation in `case` or `simulate`, usage).";
+const EXIT_CODES: &str = "Exit codes: 0 success, 1 a claim, assertion or check failed (in `run`, also a case whose FMU failed: every case asserts it runs; in `sweep`, more samples failing an assertion than it allows), 2 error (bad input, a failed simulation in `case`, `simulate` or `ssp run`, usage).";
 
 /// Disturbance-rejecting model-based controllers as FMI 2.0 Co-Simulation FMUs, and the
 /// co-simulation harness that proves them.
