@@ -30,18 +30,22 @@ def test_fmu_alone_matches_fmpy(tmp_path, fmu):
     md = read_model_description(str(fmu))
     step = float(md.defaultExperiment.stepSize)
     inputs, outputs = real_variables(md, "input"), real_variables(md, "output")
-    assert inputs and outputs, "every Quell FMU has real inputs and outputs"
-    table = input_table(inputs, step)
+    assert outputs, "every Quell FMU has real outputs"
     stop = STEPS * step
+    # A signal source has no inputs: both run it without an input table.
+    table = input_table(inputs, step) if inputs else None
     reference = simulate_fmu(str(fmu), stop_time=stop, step_size=step, output_interval=step,
                              input=table, output=outputs)
-    inp = tmp_path / "input.csv"
-    with open(inp, "w") as f:
-        f.write(",".join(f'"{n}"' for n in ["time"] + inputs) + "\n")
-        for row in table:
-            f.write(",".join(repr(float(row[n])) for n in ["time"] + inputs) + "\n")
+    given = []
+    if inputs:
+        inp = tmp_path / "input.csv"
+        with open(inp, "w") as f:
+            f.write(",".join(f'"{n}"' for n in ["time"] + inputs) + "\n")
+            for row in table:
+                f.write(",".join(repr(float(row[n])) for n in ["time"] + inputs) + "\n")
+        given = ["--input", inp]
     out = tmp_path / "harness.csv"
-    harness("simulate", fmu, "--input", inp, "--stop", stop, "--step", step,
+    harness("simulate", fmu, *given, "--stop", stop, "--step", step,
             "--record", ",".join(outputs), "--recording", "after-step", "--out", out)
     ours = read_csv(out)
     assert len(ours["time"]) == len(reference)
@@ -51,4 +55,4 @@ def test_fmu_alone_matches_fmpy(tmp_path, fmu):
         err = np.max(np.abs(ours[name] - reference[name]))
         assert err <= 1e-9 * scale, f"{name}: max difference {err}"
         moved |= float(np.ptp(reference[name])) > 1e-6
-    assert moved, "the inputs must move some output"
+    assert moved, "the inputs (or the source's own signals) must move some output"

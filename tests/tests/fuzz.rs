@@ -1287,6 +1287,7 @@ fn every_fmu_kind_follows_the_fmi2_state_machine_under_random_calls() {
         "target/fmus/WoodBerry.fmu",
         "target/fmus/CstrMaadc.fmu",
         "target/fmus/Cstr.fmu",
+        "target/fmus/ConicalTankSignals.fmu",
         "target/test-fmus/Feedthrough.fmu",
         "target/test-fmus/Stair.fmu",
         "target/test-fmus/ToleranceOscillator.fmu",

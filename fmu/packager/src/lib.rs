@@ -188,12 +188,27 @@ fn specs_in(dir: &Path) -> Vec<PathBuf> {
     files
 }
 
-/// Packages every built-in FMU and every spec in `controller_specs` and `plant_specs`.
+/// Packages the signal-source spec file `spec` (see [`quell_spec::source`]) into `out_dir`.
+pub fn package_source_file(
+    spec: &Path,
+    binary_dir: &Path,
+    out_dir: &Path,
+    date: Option<String>,
+) -> Result<PathBuf, Error> {
+    let text = read_spec(spec)?;
+    let parsed = quell_spec::source::SignalSourceSpec::parse(&text)
+        .map_err(|e| Error::Spec(spec.to_path_buf(), e.to_string()))?;
+    package_signal_source(&parsed, spec, binary_dir, out_dir, date)
+}
+
+/// Packages every built-in FMU and every spec in `controller_specs`, `plant_specs` and
+/// `source_specs` (signal sources).
 pub fn package_all(
     binary_dir: &Path,
     out_dir: &Path,
     controller_specs: &Path,
     plant_specs: &Path,
+    source_specs: &Path,
     date: Option<String>,
 ) -> Result<Vec<PathBuf>, Error> {
     let mut out = vec![
@@ -226,6 +241,14 @@ pub fn package_all(
     for spec in specs_in(plant_specs) {
         out.push(package_from_spec(
             SpecKind::Plant,
+            &spec,
+            binary_dir,
+            out_dir,
+            date.clone(),
+        )?);
+    }
+    for spec in specs_in(source_specs) {
+        out.push(package_source_file(
             &spec,
             binary_dir,
             out_dir,

@@ -10,16 +10,21 @@ use std::path::PathBuf;
   quell package                                  every built-in FMU and every shipped spec
   quell package --controller my_pid_imc.toml --out my_fmus
   quell package --plant heater.toml --controller heater_maadc.toml
+  quell package --source my_test_signals.toml --out my_fmus
 
 The FMU binaries are taken from the folder of this executable (cargo build --release).")]
 pub struct Args {
-    /// A controller spec to package (repeatable). Without --controller or --plant, every
-    /// built-in FMU and every spec of --controller-specs and --plant-specs is packaged.
+    /// A controller spec to package (repeatable). Without --controller, --plant or --source,
+    /// every built-in FMU and every spec of --controller-specs, --plant-specs and
+    /// --source-specs is packaged.
     #[arg(long, value_name = "SPEC")]
     controller: Vec<PathBuf>,
     /// A plant spec to package (repeatable).
     #[arg(long, value_name = "SPEC")]
     plant: Vec<PathBuf>,
+    /// A signal-source spec to package (repeatable).
+    #[arg(long, value_name = "SPEC")]
+    source: Vec<PathBuf>,
     /// Output folder.
     #[arg(long, default_value = "target/fmus")]
     out: PathBuf,
@@ -29,6 +34,9 @@ pub struct Args {
     /// Folder of the shipped plant specs.
     #[arg(long, default_value = "plants/specs", value_name = "DIR")]
     plant_specs: PathBuf,
+    /// Folder of the shipped signal-source specs.
+    #[arg(long, default_value = "fmu/sources", value_name = "DIR")]
+    source_specs: PathBuf,
 }
 
 pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
@@ -37,12 +45,13 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
         .and_then(|exe| exe.parent().map(PathBuf::from))
         .ok_or_else(|| Failure::error("cannot locate the folder of this executable"))?;
     let date = std::env::var("QUELL_GENERATION_DATE").ok();
-    let paths = if args.controller.is_empty() && args.plant.is_empty() {
+    let paths = if args.controller.is_empty() && args.plant.is_empty() && args.source.is_empty() {
         quell_package::package_all(
             &binary_dir,
             &args.out,
             &args.controller_specs,
             &args.plant_specs,
+            &args.source_specs,
             date,
         )?
     } else {
@@ -60,6 +69,14 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
                     date.clone(),
                 )?);
             }
+        }
+        for spec in &args.source {
+            paths.push(quell_package::package_source_file(
+                spec,
+                &binary_dir,
+                &args.out,
+                date.clone(),
+            )?);
         }
         paths
     };
