@@ -9,6 +9,9 @@ use std::path::PathBuf;
 
 /// Export a scenario case as an SSP archive, or run an SSP archive.
 #[derive(Debug, clap::Args)]
+#[command(after_help = "Examples:
+  quell ssp export validate/scenarios/conical_tank_4_3.toml --case maadc -o maadc.ssp
+  quell ssp run maadc.ssp --out maadc.csv")]
 pub struct Args {
     #[command(subcommand)]
     command: Command,

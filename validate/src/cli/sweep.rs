@@ -18,7 +18,8 @@ use std::path::PathBuf;
 
 Writes samples.csv (one row per sample: parameters, metrics, assertion verdicts, error),
 summary.json and summary.md (percentiles, worst sample, fraction failing each assertion, the
-nominal sample's step error) and one CDF plot per metric. Sample i's parameters depend only
+nominal sample's step error and its difference from the continuous-time reference) and one CDF
+plot per metric. Sample i's parameters depend only
 on the spec (and its seed) and i, so local, sharded and merged runs give the same files.
 scripts/sweep_dask.py runs the shards on a Dask cluster. Exit 1 when a larger fraction of
 samples fails an assertion than it allows.")]
@@ -35,7 +36,7 @@ pub struct Args {
     #[arg(long)]
     jobs: Option<usize>,
     /// Run only shard K of N (writes <out>/shards/shard-K-of-N.csv; shard 0 also the nominal
-    /// sample at h and h/2).
+    /// sample at h, at h/2 and by the continuous-time reference).
     #[arg(long, value_name = "K/N", conflicts_with = "merge")]
     shard: Option<Shard>,
     /// Merge the shard files in <out>/shards into the sweep's outputs.
