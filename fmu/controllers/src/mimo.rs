@@ -229,6 +229,34 @@ impl MimoSpecController {
         Ok(())
     }
 
+    /// A step without limits: the controller's own u_c and u are recorded (no second output
+    /// evaluation), and the limiters remember the inputs `calculate_outputs` gave at `t`, in
+    /// case limits are tuned in later.
+    fn step_unlimited(&mut self, t: f64, h: f64, values: &Values) -> Result<Step, String> {
+        let ramp = self.read(values);
+        let (dr, dy): (&[f64], &[f64]) = if ramp {
+            (&self.dr, &self.dy)
+        } else {
+            (&[], &[])
+        };
+        self.imc.advance(t, h, &self.r, &self.y, dr, dy, None);
+        for (l, u) in self.limiters.iter_mut().zip(&self.applied) {
+            l.record(t, *u, h);
+        }
+        self.finite()
+    }
+
+    fn finite(&self) -> Result<Step, String> {
+        if self.imc.is_finite() {
+            Ok(Step::Complete)
+        } else {
+            Err(format!(
+                "the controller state became non-finite (r = {:?}, y = {:?})",
+                self.r, self.y
+            ))
+        }
+    }
+
     /// The slopes of the applied inputs (`self.applied`) for the raw ones in `self.raw_s`
     /// over a step of `h` (None: as long as the last), into `self.applied_s`.
     fn limit_rates(&mut self, h: Option<f64>, keep_direction: bool) {
@@ -446,6 +474,9 @@ impl Model for MimoSpecController {
     }
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<Step, String> {
+        if self.limits.iter().all(|l| *l == Limits::NONE) {
+            return self.step_unlimited(t, h, values);
+        }
         let ramp = self.read(values);
         let out = self.imc.outputs(t, &self.r, &self.y);
         self.raw.copy_from_slice(out.u);
@@ -493,14 +524,7 @@ impl Model for MimoSpecController {
         for (l, u) in self.limiters.iter_mut().zip(&self.applied) {
             l.record(t, *u, h);
         }
-        if self.imc.is_finite() {
-            Ok(Step::Complete)
-        } else {
-            Err(format!(
-                "the controller state became non-finite (r = {:?}, y = {:?})",
-                self.r, self.y
-            ))
-        }
+        self.finite()
     }
 
     fn save_state(&self, out: &mut Vec<f64>) {

@@ -144,12 +144,7 @@ impl Actuator {
 
     /// The limits the parameters set, or why they are unusable.
     pub fn limits(&self, values: &Values) -> Result<Limits, String> {
-        let (lo, hi, rate, _) = self.refs;
-        let limits = Limits {
-            u_min: values.real(lo),
-            u_max: values.real(hi),
-            rate_max: values.real(rate),
-        };
+        let limits = self.current(values);
         match limits.problem() {
             Some(why) => Err(format!("actuator limits: {why}")),
             None => Ok(limits),

@@ -214,20 +214,25 @@ impl Study {
             .collect()
     }
 
-    /// Runs the case with `values` for the varied parameters at step `step`.
-    fn run_with(&self, index: usize, values: Vec<f64>, step: f64) -> Row {
+    /// The case with `values` for the varied parameters.
+    fn case_with(&self, values: &[f64]) -> Case {
         let mut case = self.case.clone();
-        for (p, v) in self.spec.parameters.iter().zip(&values) {
+        for (p, v) in self.spec.parameters.iter().zip(values) {
             case.parameters
                 .insert(p.name.clone(), toml::Value::Float(*v));
         }
+        case
+    }
+
+    /// Runs the case with `values` for the varied parameters at step `step`.
+    fn run_with(&self, index: usize, values: Vec<f64>, step: f64) -> Row {
+        let case = self.case_with(&values);
         let options = RunOptions {
             step: Some(step),
             metrics_only: true,
             ..RunOptions::default()
         };
         let nan = vec![f64::NAN; self.spec.metrics.len()];
-        let values = values.clone();
         match self.scenario.run_case(&case, &self.fmus, &options) {
             Ok(result) => Row {
                 index,
@@ -254,11 +259,7 @@ impl Study {
     /// field says why, where the case has no reference).
     pub fn run_nominal(&self) -> [Row; 3] {
         let nominal = self.nominal.clone();
-        let mut case = self.case.clone();
-        for (p, v) in self.spec.parameters.iter().zip(&nominal) {
-            case.parameters
-                .insert(p.name.clone(), toml::Value::Float(*v));
-        }
+        let case = self.case_with(&nominal);
         let ((h, h2), reference) = rayon::join(
             || {
                 rayon::join(

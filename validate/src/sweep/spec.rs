@@ -115,6 +115,14 @@ impl SampleAssertion {
         format!("{} {}", self.metric, parts.join(" and "))
     }
 
+    /// The position of its metric among the spec's reported metrics.
+    pub fn index_in(&self, spec: &SweepSpec) -> usize {
+        spec.metrics
+            .iter()
+            .position(|m| *m == self.metric)
+            .expect("checked: an assertion's metric is reported")
+    }
+
     /// Whether `value` meets it (a missing value, NaN, never does).
     pub fn holds(&self, value: f64) -> bool {
         !value.is_nan()

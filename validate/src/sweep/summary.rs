@@ -183,11 +183,7 @@ impl Summary {
             .assertions
             .iter()
             .map(|a| {
-                let k = spec
-                    .metrics
-                    .iter()
-                    .position(|m| *m == a.metric)
-                    .expect("checked");
+                let k = a.index_in(spec);
                 let failed = rows
                     .iter()
                     .filter(|r| r.error.is_some() || !a.holds(r.metrics[k]))
@@ -335,11 +331,7 @@ impl Summary {
 pub fn passes(spec: &SweepSpec, row: &Row) -> bool {
     row.error.is_none()
         && spec.assertions.iter().all(|a| {
-            let k = spec
-                .metrics
-                .iter()
-                .position(|m| *m == a.metric)
-                .expect("checked");
+            let k = a.index_in(spec);
             a.holds(row.metrics[k])
         })
 }
@@ -377,11 +369,7 @@ pub fn samples_csv(spec: &SweepSpec, rows: &[Row]) -> String {
             number(&mut out, *x);
         }
         for a in &spec.assertions {
-            let k = spec
-                .metrics
-                .iter()
-                .position(|m| *m == a.metric)
-                .expect("checked");
+            let k = a.index_in(spec);
             let ok = row.error.is_none() && a.holds(row.metrics[k]);
             out.push_str(if ok { ",true" } else { ",false" });
         }
