@@ -18,6 +18,7 @@ pub mod direct_nxn;
 pub mod error;
 pub mod held;
 pub mod history;
+pub mod identify;
 pub mod imc;
 pub mod limits;
 pub mod mimo_imc;
