@@ -17,6 +17,9 @@
 //! [limits]                         # optional actuator limits (crate::limits)
 //! u_min = 0.0
 //! u_max = 1.0
+//! [start]                          # optional steady start at an operating point
+//! u = 0.3                          # plant input there
+//! y = 1.2                          # measured output there (the setpoint starts at it too)
 //! ```
 //!
 //! Kinds: `imc` (DOB off), `aadc` (DOB on, IMC on the measured error: Fig. 4.2.2), `maadc`
@@ -112,6 +115,19 @@ pub struct SisoController {
     pub io: Io,
     /// Actuator limits.
     pub limits: crate::limits::LimitsSpec,
+    /// The operating point the controller starts at, in steady state.
+    pub start: Option<SteadyStart>,
+}
+
+/// A steady operating point: every internal state starts at the steady state of plant input
+/// `u` and measurement `y` with the setpoint at `y`, so a loop started there stays there.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct SteadyStart {
+    /// Plant input at the operating point.
+    pub u: f64,
+    /// Measured output at the operating point.
+    pub y: f64,
 }
 
 #[derive(Deserialize)]
@@ -124,6 +140,8 @@ struct SisoControllerToml {
     io: Io,
     #[serde(default)]
     limits: crate::limits::LimitsSpec,
+    #[serde(default)]
+    start: Option<SteadyStart>,
 }
 
 /// Reads a `[model]` table as a SISO model.
@@ -177,11 +195,22 @@ impl SpecBody for SisoController {
             tuning: t.tuning,
             io: t.io,
             limits: t.limits,
+            start: t.start,
         })
     }
 
     fn check(&self) -> Result<()> {
         self.limits.check("limits")?;
+        if let Some(start) = self.start {
+            for (item, value) in [("start.u", start.u), ("start.y", start.y)] {
+                if !value.is_finite() {
+                    return Err(SpecError::new(
+                        item,
+                        format!("{value}; expected a finite value"),
+                    ));
+                }
+            }
+        }
         positive("tuning.lambda", self.tuning.lambda)?;
         positive("tuning.q_tau", self.tuning.q_tau)?;
         for (item, order) in [

@@ -45,7 +45,56 @@ pub mod vr {
     pub const RATE_MAX: u32 = 14;
     /// Anti-windup switch (Boolean).
     pub const ANTI_WINDUP: u32 = 2;
+    /// Plant input at the steady start (Real).
+    pub const U_START: u32 = 15;
+    /// Measurement at the steady start (Real).
+    pub const Y_START: u32 = 16;
+    /// Steady-start switch (Boolean).
+    pub const STEADY_START: u32 = 3;
 }
+
+/// The steady-start parameters of a SISO controller FMU (Real `u_start`, `y_start`, Boolean
+/// `steady_start`), start values from the spec's `[start]`.
+pub(crate) fn start_variables(
+    start: Option<quell_spec::siso::SteadyStart>,
+    refs: (u32, u32, u32),
+) -> Vec<Variable> {
+    let (u, y) = start.map_or((0.0, 0.0), |s| (s.u, s.y));
+    vec![
+        Variable::real_parameter("u_start", refs.0, u, "Plant input at the operating point the controller starts at (with steady_start)"),
+        Variable::real_parameter("y_start", refs.1, y, "Measured output at that operating point; the setpoint is expected there too"),
+        Variable::boolean_parameter(
+            "steady_start",
+            refs.2,
+            start.is_some(),
+            "Start every internal state (internal model, DOB, filters) at the steady state of u_start and y_start, so that a loop started there stays there",
+        ),
+    ]
+}
+
+/// Puts `controller` at the steady state the start parameters ask for, if they do.
+pub(crate) fn apply_start(
+    controller: &mut SisoMaadc,
+    values: &Values,
+    refs: (u32, u32, u32),
+) -> Result<(), String> {
+    if !values.boolean(refs.2) {
+        return Ok(());
+    }
+    let (u, y) = (values.real(refs.0), values.real(refs.1));
+    if !(u.is_finite() && y.is_finite()) {
+        return Err(format!(
+            "steady_start: u_start = {u} and y_start = {y} must be finite"
+        ));
+    }
+    if controller.settle(y, u) {
+        Ok(())
+    } else {
+        Err("steady_start: the model has no steady state (its steady-state gain is zero)".into())
+    }
+}
+
+const START: (u32, u32, u32) = (vr::U_START, vr::Y_START, vr::STEADY_START);
 
 /// The spec-driven SISO controller.
 #[derive(Debug, Clone)]
@@ -278,11 +327,14 @@ impl Model for SisoSpecController {
         ]
         .into_iter()
         .chain(actuator().variables(&spec.body.limits.limits(), spec.body.limits.anti_windup))
+        .chain(start_variables(spec.body.start, START))
         .collect()
     }
 
     fn new(spec: &SisoControllerSpec, values: &Values, _: &Setup) -> Result<Self, String> {
-        let controller = SisoMaadc::new(design_from(spec, values)?).map_err(|e| e.to_string())?;
+        let mut controller =
+            SisoMaadc::new(design_from(spec, values)?).map_err(|e| e.to_string())?;
+        apply_start(&mut controller, values, START)?;
         let mut actuator = actuator();
         actuator.configure(values)?;
         Ok(Self {
