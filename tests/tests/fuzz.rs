@@ -1,5 +1,5 @@
 //! Fuzz targets on stable Rust (proptest): the modelDescription reader, the unpacker, the spec,
-//! scenario, expression and CSV parsers, each seeded with the shipped files and mutated; and
+//! scenario, expression and CSV parsers and the model fit of `quell identify`, each seeded with the shipped files and mutated; and
 //! random fmi2 call sequences (wrong order, bad values, saved and corrupted states) against
 //! every FMU kind, checked against the FMI 2.0 Co-Simulation state machine written out here.
 //!
@@ -627,6 +627,56 @@ fn csv_parser_survives_mutated_tables() {
             Ok(())
         })
         .unwrap();
+}
+
+fn record_value() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        300 => -10.0..10.0f64,
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(1e300),
+        1 => Just(-1e-300),
+        1 => Just(0.0),
+    ]
+}
+
+#[test]
+fn model_fit_survives_random_records() {
+    // Any record: refused with a typed error, or fitted with finite parameters, in bounded
+    // time (records of up to 40 samples, increments that may be zero, negative or huge).
+    let dt = prop_oneof![20 => 0.01..2.0f64, 1 => record_value()];
+    let record = proptest::collection::vec((dt, record_value(), record_value()), 0..40);
+    let fitted = std::sync::atomic::AtomicUsize::new(0);
+    let mut runner = TestRunner::new(config(300));
+    runner
+        .run(&(record, any::<bool>()), |(rows, second)| {
+            let mut t = Vec::with_capacity(rows.len());
+            let mut now = 0.0;
+            for (dt, _, _) in &rows {
+                now += dt;
+                t.push(now);
+            }
+            let u: Vec<f64> = rows.iter().map(|r| r.1).collect();
+            let y: Vec<f64> = rows.iter().map(|r| r.2).collect();
+            let structure = if second {
+                quell_control::identify::Structure::Sopdt
+            } else {
+                quell_control::identify::Structure::Fopdt
+            };
+            let options = quell_control::identify::FitOptions { structure };
+            if let Ok(fit) = quell_control::identify::fit(&t, &u, &y, options) {
+                prop_assert!(
+                    fit.parameters.iter().all(|p| p.value.is_finite()),
+                    "{:?}",
+                    fit.parameters
+                );
+                fitted.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            }
+            Ok(())
+        })
+        .unwrap();
+    // The campaign reaches the optimizer, not only the checks.
+    assert!(fitted.into_inner() > 30);
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -7,6 +7,7 @@
 pub mod accuracy;
 pub mod csv;
 pub mod gershgorin;
+pub mod identify;
 pub mod import;
 pub mod junit;
 pub mod master;

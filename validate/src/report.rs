@@ -56,6 +56,17 @@ fn plot_series(
     if series.is_empty() {
         return Err(format!("nothing to plot for {column}"));
     }
+    plot_lines(path, title, x_label, y_label, series)
+}
+
+/// Draws named (x, y) series into an SVG file.
+pub fn plot_lines(
+    path: &Path,
+    title: &str,
+    x_label: &str,
+    y_label: &str,
+    series: Vec<(String, Vec<(f64, f64)>)>,
+) -> Result<(), String> {
     let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
     for (_, pts) in &series {
         for (x, y) in pts {

@@ -200,12 +200,32 @@ pub fn time_scale(plant: &TransferFunction) -> f64 {
     (first + plant.delay).max(1e-9)
 }
 
+/// The largest time constant of `model` (1/|Re p| over its poles; 0 without poles).
+pub fn dominant_time_constant(model: &TransferFunction) -> f64 {
+    model
+        .poles()
+        .iter()
+        .filter(|p| p.re != 0.0)
+        .map(|p| 1.0 / p.re.abs())
+        .fold(0.0, f64::max)
+}
+
+/// The speed limit of the tuning rule: a filter 1/(τ s + 1)^n (mean time n·τ) may make the
+/// loop at most ten times faster than the model's dominant time constant T₁, so τ ≥
+/// T₁/(10·n). Without it a model with no dead time meets any Ms at any speed (the MAADC's
+/// S = 1 − Q does not depend on τ), and the first setpoint move would be T₁/λ times the
+/// steady-state one.
+pub fn speed_floor(model: &TransferFunction, order: u32) -> f64 {
+    dominant_time_constant(model) / (10.0 * order.max(1) as f64)
+}
+
 /// Which of the design's time constants a tuning rule sets.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Tuned {
     /// λ (IMC: the only time constant in the loop).
     Lambda,
-    /// q_tau (MAADC: the loop closes through the DOB only), with λ = max(θ, q_tau).
+    /// q_tau (MAADC: the loop closes through the DOB only), with λ = max(θ, q_tau, the
+    /// speed floor of the IMC filter).
     QTau,
     /// λ = q_tau (AADC: both are in the loop).
     Both,
@@ -221,6 +241,14 @@ impl Tuned {
         }
     }
 
+    /// The order of the filter whose time constant is tuned.
+    pub fn order(self, design: &SisoMaadcDesign) -> u32 {
+        match self {
+            Tuned::Lambda => design.imc().map_or(1, |imc| imc.order),
+            Tuned::QTau | Tuned::Both => design.q_order,
+        }
+    }
+
     /// `design` with its time constant(s) set from `tau`.
     pub fn apply(self, design: &SisoMaadcDesign, tau: f64) -> SisoMaadcDesign {
         let mut d = design.clone();
@@ -228,7 +256,10 @@ impl Tuned {
             Tuned::Lambda => d.lambda = tau,
             Tuned::QTau => {
                 d.q_tau = tau;
-                d.lambda = tau.max(design.model.delay);
+                let imc_order = design.imc().map_or(1, |imc| imc.order);
+                d.lambda = tau
+                    .max(design.model.delay)
+                    .max(speed_floor(&design.model, imc_order));
             }
             Tuned::Both => {
                 d.lambda = tau;
@@ -242,7 +273,8 @@ impl Tuned {
 /// The smallest time constant (the fastest loop) at which `design` (its tuned time constant
 /// as [`Tuned::of`] says) keeps Ms ≤ `target` on `plant` at that value and every larger one
 /// on a grid of 40 points per decade from 10⁻³ to 10² times the plant's time scale, refined
-/// by bisection. Returns the tuned design and its margins.
+/// by bisection, and at least the [`speed_floor`] of the design's model. Returns the tuned
+/// design and its margins.
 pub fn tune_for_ms(
     design: &SisoMaadcDesign,
     plant: &TransferFunction,
@@ -266,7 +298,7 @@ pub fn tune_for_ms(
         return Err(DesignError::Parameter {
             name: "ms",
             value: target,
-            expected: "a peak sensitivity this design reaches (even its slowest tuning exceeds it)",
+            expected: "a peak sensitivity this design reaches (see lowest_ms)",
         });
     };
     let tau = if first == 0 {
@@ -283,9 +315,30 @@ pub fn tune_for_ms(
         }
         b
     };
+    let tau = tau.max(speed_floor(&design.model, tuned.order(design)));
     let tuned_design = tuned.apply(design, tau);
     let margins = loop_margins(&tuned_design, plant)?;
     Ok((tuned_design, margins))
+}
+
+/// The lowest Ms `design` reaches on `plant` over the tuning grid of [`tune_for_ms`], and
+/// the time constant where: a filter of high order has a floor of its own (its phase lag).
+pub fn lowest_ms(design: &SisoMaadcDesign, plant: &TransferFunction) -> (f64, f64) {
+    let tuned = Tuned::of(design);
+    let scale = time_scale(plant);
+    crate::analysis::log_grid(1e-3 * scale, 1e2 * scale, 40)
+        .into_iter()
+        .map(|tau| {
+            let ms = loop_margins(&tuned.apply(design, tau), plant).map_or(f64::INFINITY, |m| m.ms);
+            (tau, ms)
+        })
+        .fold((f64::NAN, f64::INFINITY), |best, x| {
+            if x.1 < best.1 {
+                x
+            } else {
+                best
+            }
+        })
 }
 
 #[cfg(test)]
@@ -328,6 +381,22 @@ mod tests {
         let s = Complex64::new(0.0, m.gain_crossover);
         let q = (-s).exp() / (s + 1.0);
         assert!(((q / (Complex64::new(1.0, 0.0) - q)).norm() - 1.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn without_dead_time_the_speed_floor_sets_the_maadc() {
+        // S = 1 − Q for any q_tau: the Ms target alone would take the fastest grid point.
+        let g = TransferFunction::fopdt(4.0, 8.0, 0.0).unwrap();
+        let design = SisoMaadcDesign {
+            dob: true,
+            feedback_from_model: true,
+            q_order: 6,
+            ..imc(g.clone(), 1.0)
+        };
+        let (d, m) = tune_for_ms(&design, &g, 1.6).unwrap();
+        assert!((d.q_tau - 8.0 / 60.0).abs() < 1e-12, "{}", d.q_tau);
+        assert!((d.lambda - 0.8).abs() < 1e-12, "{}", d.lambda);
+        assert!(m.ms < 1.6);
     }
 
     #[test]

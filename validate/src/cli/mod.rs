@@ -1,10 +1,12 @@
 //! The `quell` command line: one binary, one subcommand per job, built on clap.
 //!
 //! Exit codes: 0 success; 1 a claim, an assertion or a check failed (in `run`, also a case
-//! whose FMU failed; in `sweep`, more samples failing an assertion than it allows); 2 an error
+//! whose FMU failed; in `sweep`, more samples failing an assertion than it allows; in `identify`, a controller
+//! that misses the robustness target); 2 an error
 //! (bad input, a failed simulation in `case`, `simulate` or `ssp run`, a usage error).
 
 mod case;
+mod identify;
 mod inspect;
 mod package;
 mod run;
@@ -15,7 +17,7 @@ mod sweep;
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
 
-const EXIT_CODES: &str = "Exit codes: 0 success, 1 a claim, assertion or check failed (in `run`, also a case whose FMU failed: every case asserts it runs; in `sweep`, more samples failing an assertion than it allows), 2 error (bad input, a failed simulation in `case`, `simulate` or `ssp run`, usage).";
+const EXIT_CODES: &str = "Exit codes: 0 success, 1 a claim, assertion or check failed (in `run`, also a case whose FMU failed: every case asserts it runs; in `sweep`, more samples failing an assertion than it allows; in `identify`, a controller that misses the robustness target), 2 error (bad input, a failed simulation in `case`, `simulate` or `ssp run`, usage).";
 
 /// Disturbance-rejecting model-based controllers as FMI 2.0 Co-Simulation FMUs, and the
 /// co-simulation harness that proves them.
@@ -51,6 +53,8 @@ enum Command {
     Ssp(ssp::Args),
     /// Run a parameter sweep (one at a time, grid, Monte-Carlo) locally or as cluster shards.
     Sweep(sweep::Args),
+    /// Fit FOPDT/SOPDT models to a step test (a CSV or a plant FMU), tune and validate a controller.
+    Identify(identify::Args),
 }
 
 /// A command's failure: the message, and whether it is a failed check (exit 1) rather than
@@ -132,6 +136,7 @@ pub fn main() -> ExitCode {
         Command::Inspect(a) => inspect::run(a, quiet),
         Command::Ssp(a) => ssp::run(a, quiet),
         Command::Sweep(a) => sweep::run(a, quiet),
+        Command::Identify(a) => identify::run(a, quiet),
     });
     match result {
         Ok(Ok(())) => ExitCode::SUCCESS,
