@@ -404,6 +404,29 @@ impl HeldSystem {
         }
     }
 
+    /// Moves the states from `offset` on by `scale`·`direction` (a re-initialization of one
+    /// block, e.g. for a bumpless mode switch); the records and the other states stay.
+    pub fn shift_state(&mut self, offset: usize, direction: &[f64], scale: f64) {
+        for (x, d) in self.x[offset..offset + direction.len()]
+            .iter_mut()
+            .zip(direction)
+        {
+            *x += scale * d;
+        }
+        self.work.cached = false;
+    }
+
+    /// How output `row` changes per unit of [`HeldSystem::shift_state`] along `direction`
+    /// from `offset`.
+    pub fn output_sensitivity(&self, row: usize, offset: usize, direction: &[f64]) -> f64 {
+        let n = self.x.len();
+        direction
+            .iter()
+            .enumerate()
+            .map(|(j, d)| self.c[row * n + offset + j] * d)
+            .sum()
+    }
+
     /// Sets the state to the equilibrium for `external` held forever, x = −A⁻¹ B w (the
     /// matched initial condition of a filter bank). Only for systems without dead times and
     /// with an invertible A; returns false, changing nothing, otherwise.

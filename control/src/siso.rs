@@ -165,6 +165,48 @@ impl Applied {
 pub struct SisoMaadc {
     design: SisoMaadcDesign,
     system: HeldSystem,
+    /// Where the IMC controller c's states start in the network (after the internal model's).
+    imc_offset: usize,
+    /// c's steady state per unit constant input: the direction [`SisoMaadc::rebase`] moves it.
+    imc_direction: Vec<f64>,
+}
+
+/// The states of a cascade at the steady state of a unit input, section by section (None
+/// when a section has a pole at s = 0).
+fn unit_steady_state(cascade: &[crate::statespace::StateSpace]) -> Option<Vec<f64>> {
+    let mut out: Vec<f64> = Vec::new();
+    let mut input = 1.0;
+    for section in cascade {
+        let x = section.a.clone().lu().solve(&(-&section.b * input))?;
+        input = (&section.c * &x)[(0, 0)] + section.d[(0, 0)] * input;
+        out.extend(x.iter());
+    }
+    out.iter().all(|v| v.is_finite()).then_some(out)
+}
+
+/// Where c's states start in `network` and the direction [`SisoMaadc::rebase`] moves them:
+/// c's steady state per unit input, or, for an integrating c (no steady state), the
+/// smallest move that changes the plant input (the plant-input row of C over c's states).
+fn imc_block(
+    design: &SisoMaadcDesign,
+    network: &Network,
+) -> Result<(usize, Vec<f64>), DesignError> {
+    let rational = TransferFunction {
+        delay: 0.0,
+        ..design.model.clone()
+    };
+    let offset: usize = rational.cascade().iter().map(|s| s.states()).sum();
+    let cascade = design.imc()?.controller_cascade();
+    let states: usize = cascade.iter().map(|s| s.states()).sum();
+    let row: Vec<f64> = (0..states)
+        .map(|j| network.system.c[(2, offset + j)])
+        .collect();
+    let sensitivity = |d: &[f64]| d.iter().zip(&row).map(|(a, b)| a * b).sum::<f64>();
+    let direction = match unit_steady_state(&cascade) {
+        Some(d) if sensitivity(&d).abs() > 1e-12 * d.iter().map(|v| v.abs()).sum::<f64>() => d,
+        _ => row.clone(),
+    };
+    Ok((offset, direction))
 }
 
 impl SisoMaadc {
@@ -172,9 +214,12 @@ impl SisoMaadc {
     pub fn new(design: SisoMaadcDesign) -> Result<Self, DesignError> {
         let network = design.network()?;
         let line = DelayLine::new(design.model.delay, vec![0.0, 0.0])?;
+        let (imc_offset, imc_direction) = imc_block(&design, &network)?;
         Ok(Self {
             design,
             system: HeldSystem::new(network, 2, line),
+            imc_offset,
+            imc_direction,
         })
     }
 
@@ -256,6 +301,30 @@ impl SisoMaadc {
         self.system.settle_with(&[y, y], &[u_c, u])
     }
 
+    /// Re-initializes the IMC controller c (and only it) so that the plant input the
+    /// controller computes at `t` for `r` and `y` is `target`: c's state moves along its own
+    /// steady state, so it continues from there with its own dynamics. This is the bumpless
+    /// transfer of a switch to automatic, or of the DOB being switched on or off (the output
+    /// before the switch is the target). An integrating c (the §3.4 inverse of a zero at
+    /// s = 0) has no steady state and moves by the smallest state change instead. Returns
+    /// false, changing nothing, when c is static (its output is its input times a gain, e.g.
+    /// λ equal to a FOPDT model's time constant) and so cannot be re-initialized.
+    pub fn rebase(&mut self, t: f64, r: f64, y: f64, target: f64) -> bool {
+        let sensitivity = self
+            .system
+            .output_sensitivity(2, self.imc_offset, &self.imc_direction);
+        let scale: f64 = self.imc_direction.iter().map(|d| d.abs()).sum();
+        let usable = sensitivity.abs() > 1e-12 * scale.max(f64::MIN_POSITIVE);
+        if !usable || !target.is_finite() {
+            return false;
+        }
+        let now = self.outputs(t, r, y).u;
+        let step = (target - now) / sensitivity;
+        self.system
+            .shift_state(self.imc_offset, &self.imc_direction, step);
+        true
+    }
+
     /// Whether every state is finite.
     pub fn is_finite(&self) -> bool {
         self.system.is_finite()
@@ -285,13 +354,16 @@ impl SisoMaadc {
                 expected: "only λ, q_tau and the DOB switch can change while running",
             });
         }
-        if !self.system.retune(design.network()?) {
+        let network = design.network()?;
+        let (_, imc_direction) = imc_block(&design, &network)?;
+        if !self.system.retune(network) {
             return Err(DesignError::Degenerate {
                 element: "SISO MAADC".into(),
                 why: "retuned network has another structure",
             });
         }
         self.design = design;
+        self.imc_direction = imc_direction;
         Ok(())
     }
 }

@@ -39,6 +39,10 @@ pub mod vr {
     pub const RATE_MAX: u32 = 17;
     /// Anti-windup switch (Boolean).
     pub const ANTI_WINDUP: u32 = 2;
+    /// Automatic or manual (Boolean input).
+    pub const AUTO: u32 = 3;
+    /// Plant input in manual (Real input).
+    pub const U_MANUAL: u32 = 18;
 }
 
 fn actuator() -> crate::siso::Actuator {
@@ -46,6 +50,7 @@ fn actuator() -> crate::siso::Actuator {
         refs: (vr::U_MIN, vr::U_MAX, vr::RATE_MAX, vr::ANTI_WINDUP),
         limiter: quell_control::limits::Limiter::default(),
         set: quell_control::limits::Limits::NONE,
+        modes: crate::modes::Modes::new(vr::AUTO, vr::U_MANUAL, vr::U),
     }
 }
 
@@ -115,11 +120,11 @@ impl Model for FopdtImcMdob {
         vec![
             Variable::real_input("r", vr::R, 0.0, "Setpoint r"),
             Variable::real_input("y", vr::Y, 0.0, "Measured plant output y"),
-            Variable::real_output("u", vr::U, "Plant input u = u_c - d_hat (u_c when the DOB is off)")
-                .depends_on(&["r", "y"]),
+            Variable::real_output("u", vr::U, "Plant input u = u_c - d_hat (u_c when the DOB is off, u_manual in manual)")
+                .depends_on(&["r", "y", "auto", "u_manual"]),
             Variable::real_output("d_hat", vr::D_HAT, "Disturbance estimate Q*e^(-theta s)*d at the plant input")
                 .depends_on(&["y"]),
-            Variable::real_output("u_c", vr::U_C, "IMC controller output u_c").depends_on(&["r", "y"]),
+            Variable::real_output("u_c", vr::U_C, "IMC controller output u_c").depends_on(&["r", "y", "auto", "u_manual"]),
             Variable::real_parameter("K", vr::K, d.gain, "Model gain K"),
             Variable::real_parameter("T", vr::T, d.time_constant, "Model time constant T")
                 .unit("s")
@@ -163,11 +168,14 @@ impl Model for FopdtImcMdob {
     }
 
     fn calculate_outputs(&mut self, t: f64, values: &mut Values) {
-        let out = self
-            .controller
-            .outputs(t, values.real(vr::R), values.real(vr::Y));
-        let u = self.actuator.output(t, out.u, values);
-        values.set_real(vr::U, u);
+        let out = crate::siso::siso_outputs(
+            self.controller.controller(),
+            &mut self.actuator,
+            t,
+            values,
+            (vr::R, vr::Y),
+        );
+        values.set_real(vr::U, out.u);
         values.set_real(vr::D_HAT, out.d_hat);
         values.set_real(vr::U_C, out.u_c);
     }
@@ -197,16 +205,20 @@ impl Model for FopdtImcMdob {
 
     fn tune(&mut self, _: &(), values: &Values) -> Result<(), String> {
         self.actuator.configure(values)?;
-        self.controller
-            .retune(design(values))
-            .map_err(|e| e.to_string())
+        let design = design(values);
+        let switched = design.dob != self.controller.design().dob;
+        self.controller.retune(design).map_err(|e| e.to_string())?;
+        if switched {
+            self.actuator.modes.structure_changed();
+        }
+        Ok(())
     }
 
     fn save_state(&self, out: &mut Vec<f64>) {
-        crate::siso::save_with_limiter(&self.controller, &self.actuator.limiter, out);
+        crate::siso::save_with_limiter(&self.controller, &self.actuator, out);
     }
 
     fn load_state(&mut self, state: &[f64]) -> Result<(), String> {
-        crate::siso::load_with_limiter(&mut self.controller, &mut self.actuator.limiter, state)
+        crate::siso::load_with_limiter(&mut self.controller, &mut self.actuator, state)
     }
 }

@@ -6,6 +6,7 @@
 
 pub mod fopdt_imc_mdob;
 pub mod mimo;
+mod modes;
 pub mod nonlinear;
 pub mod siso;
 pub mod source;

@@ -5,6 +5,7 @@
 //! `feedback_from_model` parameters; `lambda`, `q_tau` and `dob_enabled` are tunable while
 //! running.
 
+use crate::modes::Modes;
 use quell_control::limits::{Limiter, Limits};
 use quell_control::persist::{Persist, Reader};
 use quell_control::siso::{SisoMaadc, SisoMaadcDesign};
@@ -51,6 +52,10 @@ pub mod vr {
     pub const Y_START: u32 = 16;
     /// Steady-start switch (Boolean).
     pub const STEADY_START: u32 = 3;
+    /// Automatic or manual (Boolean input).
+    pub const AUTO: u32 = 4;
+    /// Plant input in manual (Real input).
+    pub const U_MANUAL: u32 = 17;
 }
 
 /// The steady-start parameters of a SISO controller FMU (Real `u_start`, `y_start`, Boolean
@@ -108,30 +113,63 @@ fn actuator() -> Actuator {
         refs: (vr::U_MIN, vr::U_MAX, vr::RATE_MAX, vr::ANTI_WINDUP),
         limiter: Limiter::default(),
         set: Limits::NONE,
+        modes: Modes::new(vr::AUTO, vr::U_MANUAL, vr::OUTPUT),
     }
 }
 
-/// Saves a SISO controller and its limiter.
-pub(crate) fn save_with_limiter<C: Persist>(controller: &C, limiter: &Limiter, out: &mut Vec<f64>) {
+/// Saves a SISO controller, its limiter and its mode memory.
+pub(crate) fn save_with_limiter<C: Persist>(
+    controller: &C,
+    actuator: &Actuator,
+    out: &mut Vec<f64>,
+) {
     controller.save(out);
-    limiter.save(out);
+    actuator.limiter.save(out);
+    actuator.modes.save(out);
 }
 
 /// Loads what [`save_with_limiter`] saved; on error nothing changed.
 pub(crate) fn load_with_limiter<C: Persist + Clone>(
     controller: &mut C,
-    limiter: &mut Limiter,
+    actuator: &mut Actuator,
     state: &[f64],
 ) -> Result<(), String> {
     let mut reader = Reader::new(state);
-    let (mut c, mut l) = (controller.clone(), *limiter);
+    let (mut c, mut l, mut m) = (controller.clone(), actuator.limiter, actuator.modes);
     c.load(&mut reader)
         .and_then(|()| l.load(&mut reader))
+        .and_then(|()| m.load(&mut reader))
         .and_then(|()| reader.finish())
         .map_err(|e| e.to_string())?;
     *controller = c;
-    *limiter = l;
+    actuator.limiter = l;
+    actuator.modes = m;
     Ok(())
+}
+
+/// The controller's outputs at `t` with the plant input as applied: in manual the limited
+/// u_manual, else the limited controller output (after the mode's bumpless re-initialization).
+pub(crate) fn siso_outputs(
+    controller: &mut SisoMaadc,
+    actuator: &mut Actuator,
+    t: f64,
+    values: &Values,
+    inputs: (u32, u32),
+) -> quell_control::siso::Outputs {
+    let (r, y) = (values.real(inputs.0), values.real(inputs.1));
+    let manual = actuator.modes.manual(values);
+    let limits = actuator.current(values);
+    let applied_manual = actuator
+        .limiter
+        .value(&limits, t, actuator.modes.manual_input(values).0);
+    actuator.modes.sync(controller, t, r, y, values);
+    let mut out = controller.outputs(t, r, y);
+    out.u = if manual {
+        applied_manual
+    } else {
+        actuator.limiter.value(&limits, t, out.u)
+    };
+    out
 }
 
 fn design_from(spec: &SisoControllerSpec, values: &Values) -> Result<SisoMaadcDesign, String> {
@@ -154,13 +192,16 @@ pub(crate) struct Actuator {
     pub limiter: Limiter,
     /// The limits set at initialization or by the last tuning.
     pub set: Limits,
+    /// Automatic or manual, and the bumpless transfers.
+    pub modes: Modes,
 }
 
 impl Actuator {
-    /// The limit parameters, with `limits` and `anti_windup` as start values.
+    /// The limit parameters, with `limits` and `anti_windup` as start values, and the mode
+    /// inputs.
     pub fn variables(&self, limits: &Limits, anti_windup: bool) -> Vec<Variable> {
         let (lo, hi, rate, aw) = self.refs;
-        vec![
+        let mut out = vec![
             Variable::real_parameter("u_min", lo, limits.u_min, "Lowest plant input (actuator limit)").tunable(),
             Variable::real_parameter("u_max", hi, limits.u_max, "Highest plant input (actuator limit)").tunable(),
             Variable::real_parameter("rate_max", rate, limits.rate_max, "Largest rate of change of the plant input, per second")
@@ -173,7 +214,9 @@ impl Actuator {
                 "The internal model and the DOB see the applied (limited) input; false: the naive clamp after the controller",
             )
             .tunable(),
-        ]
+        ];
+        out.extend(self.modes.variables(|v| v));
+        out
     }
 
     /// Takes the limits the parameters set, or says why they are unusable.
@@ -200,7 +243,7 @@ impl Actuator {
         }
     }
 
-    fn current(&self, values: &Values) -> Limits {
+    pub(crate) fn current(&self, values: &Values) -> Limits {
         let (lo, hi, rate, _) = self.refs;
         Limits {
             u_min: values.real(lo),
@@ -209,14 +252,14 @@ impl Actuator {
         }
     }
 
-    /// The plant input applied at `t` for the controller's raw `u`.
-    pub fn output(&self, t: f64, u: f64, values: &Values) -> f64 {
-        self.limiter.value(&self.current(values), t, u)
-    }
-
-    /// The slope of the applied plant input `applied` for the raw slope `rate` (over a step as
-    /// long as the last).
+    /// The slope of the applied plant input `applied` for the controller's raw slope `rate`
+    /// (the manual input's slope in manual; over a step as long as the last).
     pub fn output_rate(&self, applied: f64, rate: f64, values: &Values) -> f64 {
+        let rate = if self.modes.manual(values) {
+            self.modes.manual_input(values).1
+        } else {
+            rate
+        };
         self.limiter
             .slope(&self.current(values), applied, rate, None)
     }
@@ -224,8 +267,8 @@ impl Actuator {
 
 /// One step of a SISO controller reading setpoint and measurement from `inputs` (value
 /// references), with their slopes when the master sends input derivatives; the plant input
-/// is limited by `actuator`, and with anti-windup the internal model and the DOB see the
-/// limited input.
+/// is limited by `actuator`, and with anti-windup (always in manual, where the plant input is
+/// u_manual) the internal model and the DOB see the limited input.
 pub(crate) fn step_siso(
     controller: &mut SisoMaadc,
     actuator: &mut Actuator,
@@ -237,24 +280,36 @@ pub(crate) fn step_siso(
     let (r, y) = (values.real(inputs.0), values.real(inputs.1));
     let (dr, dy) = (values.slope(inputs.0), values.slope(inputs.1));
     let ramp = values.interpolating();
-    let raw = controller.unlimited(t, r, y, dr, dy, ramp);
     let limits = actuator.current(values);
-    let u = actuator.limiter.value(&limits, t, raw.plant_input.0);
-    let slope = if ramp {
-        actuator
-            .limiter
-            .slope(&limits, u, raw.plant_input.1, Some(h))
+    let manual = actuator.modes.manual(values);
+    let (u_manual, manual_slope) = actuator.modes.manual_input(values);
+    actuator.modes.sync(controller, t, r, y, values);
+    let raw = controller.unlimited(t, r, y, dr, dy, ramp);
+    let (wanted, wanted_slope) = if manual {
+        (u_manual, if ramp { manual_slope } else { 0.0 })
     } else {
-        raw.plant_input.1
+        raw.plant_input
     };
-    let applied = raw.limited_to((u, slope), values.boolean(actuator.refs.3));
+    let u = actuator.limiter.value(&limits, t, wanted);
+    let slope = if ramp {
+        actuator.limiter.slope(&limits, u, wanted_slope, Some(h))
+    } else {
+        wanted_slope
+    };
+    let anti_windup = manual || values.boolean(actuator.refs.3);
+    let applied = raw.limited_to((u, slope), anti_windup);
     controller.advance(t, h, r, y, dr, dy, applied);
     actuator.limiter.record(t, u, h);
     if controller.is_finite() {
         Ok(Step::Complete)
     } else {
         Err(format!(
-            "the controller state became non-finite (r = {r}, y = {y})"
+            "the controller state became non-finite (r = {r}, y = {y}{})",
+            if manual {
+                format!(", u_manual = {u_manual}")
+            } else {
+                String::new()
+            }
         ))
     }
 }
@@ -311,9 +366,9 @@ impl Model for SisoSpecController {
         vec![
             unit(Variable::real_input(r, vr::SETPOINT, 0.0, "Setpoint")),
             unit(Variable::real_input(y, vr::MEASUREMENT, 0.0, "Measured plant output")),
-            unit(Variable::real_output(&io.output, vr::OUTPUT, "Plant input u = u_c - d_hat").depends_on(&[r, y])),
+            unit(Variable::real_output(&io.output, vr::OUTPUT, "Plant input u = u_c - d_hat (u_manual in manual)").depends_on(&[r, y, Modes::INPUTS[0], Modes::INPUTS[1]])),
             unit(Variable::real_output(&io.estimate, vr::ESTIMATE, "Disturbance estimate at the plant input").depends_on(&[y])),
-            unit(Variable::real_output("u_c", vr::U_C, "IMC controller output").depends_on(&[r, y])),
+            unit(Variable::real_output("u_c", vr::U_C, "IMC controller output").depends_on(&[r, y, Modes::INPUTS[0], Modes::INPUTS[1]])),
             Variable::real_parameter("lambda", vr::LAMBDA, d.lambda, "IMC filter time constant").unit("s").min(1e-9).tunable(),
             Variable::real_parameter("q_tau", vr::Q_TAU, d.q_tau, "DOB filter time constant").unit("s").min(1e-9).tunable(),
             Variable::integer_parameter("q_order", vr::Q_ORDER, d.q_order as i32, "DOB filter order").range(1.0, 12.0),
@@ -344,11 +399,14 @@ impl Model for SisoSpecController {
     }
 
     fn calculate_outputs(&mut self, t: f64, values: &mut Values) {
-        let out =
-            self.controller
-                .outputs(t, values.real(vr::SETPOINT), values.real(vr::MEASUREMENT));
-        let u = self.actuator.output(t, out.u, values);
-        values.set_real(vr::OUTPUT, u);
+        let out = siso_outputs(
+            &mut self.controller,
+            &mut self.actuator,
+            t,
+            values,
+            (vr::SETPOINT, vr::MEASUREMENT),
+        );
+        values.set_real(vr::OUTPUT, out.u);
         values.set_real(vr::ESTIMATE, out.d_hat);
         values.set_real(vr::U_C, out.u_c);
     }
@@ -384,14 +442,19 @@ impl Model for SisoSpecController {
         d.lambda = values.real(vr::LAMBDA);
         d.q_tau = values.real(vr::Q_TAU);
         d.dob = values.boolean(vr::DOB_ENABLED);
-        self.controller.retune(d).map_err(|e| e.to_string())
+        let switched = d.dob != self.controller.design().dob;
+        self.controller.retune(d).map_err(|e| e.to_string())?;
+        if switched {
+            self.actuator.modes.structure_changed();
+        }
+        Ok(())
     }
 
     fn save_state(&self, out: &mut Vec<f64>) {
-        save_with_limiter(&self.controller, &self.actuator.limiter, out);
+        save_with_limiter(&self.controller, &self.actuator, out);
     }
 
     fn load_state(&mut self, state: &[f64]) -> Result<(), String> {
-        load_with_limiter(&mut self.controller, &mut self.actuator.limiter, state)
+        load_with_limiter(&mut self.controller, &mut self.actuator, state)
     }
 }

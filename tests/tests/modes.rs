@@ -1,0 +1,141 @@
+//! Operating modes of the SISO controller FMUs through the C ABI: in manual the plant input
+//! is u_manual exactly and the controller tracks it; switching to automatic, and switching
+//! the DOB on or off while running, leave the plant input continuous (jump ≤ 10⁻⁹ at an
+//! unchanged error) for every SISO kind (IMC, AADC, MAADC; the FOPDT FMU and the spec-driven
+//! ones, the integrating inverse of the mass-spring included).
+
+use quell_tests::{open, vr};
+use quell_validate::import::{Fmu, Instance};
+
+const H: f64 = 0.01;
+
+/// An instance in the stepping state with Boolean parameters `settings` applied.
+fn start(fmu: &Fmu, settings: &[(&str, bool)]) -> Instance {
+    let inst = fmu.instantiate("modes").unwrap();
+    inst.setup_experiment(None, 0.0, None).unwrap();
+    inst.enter_initialization_mode().unwrap();
+    for (name, value) in settings {
+        inst.set_boolean(&[vr(fmu, name)], &[*value]).unwrap();
+    }
+    inst.exit_initialization_mode().unwrap();
+    inst
+}
+
+struct Loop<'a> {
+    fmu: &'a Fmu,
+    inst: Instance,
+    t: f64,
+}
+
+impl Loop<'_> {
+    fn u(&self) -> f64 {
+        self.inst.get_real(&[vr(self.fmu, "u")]).unwrap()[0]
+    }
+
+    fn steps(&mut self, n: usize, each: impl Fn(&Self)) {
+        for _ in 0..n {
+            self.inst.do_step(self.t, H).unwrap();
+            self.t += H;
+            each(self);
+        }
+    }
+
+    fn set_auto(&self, auto: bool) {
+        self.inst
+            .set_boolean(&[vr(self.fmu, "auto")], &[auto])
+            .unwrap();
+    }
+}
+
+/// Runs automatic → manual → automatic → DOB switched → switched back, at a constant error,
+/// and returns the largest jump of the plant input at the switches.
+fn largest_jump(file: &str, settings: &[(&str, bool)], r: f64, y: f64, u_manual: f64) -> f64 {
+    let fmu = open(file);
+    let inst = start(&fmu, settings);
+    let mut lp = Loop {
+        fmu: &fmu,
+        inst,
+        t: 0.0,
+    };
+    lp.inst
+        .set_real(&[vr(&fmu, "r"), vr(&fmu, "y")], &[r, y])
+        .unwrap();
+    lp.steps(200, |_| {});
+    let automatic = lp.u();
+    // Manual: the plant input is u_manual exactly, whatever the controller would do.
+    lp.set_auto(false);
+    lp.inst
+        .set_real(&[vr(&fmu, "u_manual")], &[u_manual])
+        .unwrap();
+    assert!(
+        (automatic - u_manual).abs() > 1e-3 * (1.0 + u_manual.abs()),
+        "{file}: the switch must be a real one ({automatic} in automatic)"
+    );
+    lp.steps(300, |l| {
+        assert_eq!(l.u(), u_manual, "{file} in manual at t = {}", l.t)
+    });
+    let mut worst = 0.0f64;
+    let mut jump = |lp: &Loop, change: &dyn Fn(&Loop)| {
+        let before = lp.u();
+        change(lp);
+        let after = lp.u();
+        worst = worst.max((after - before).abs() / (1.0 + before.abs()));
+    };
+    jump(&lp, &|l| l.set_auto(true));
+    lp.steps(100, |_| {});
+    let dob = vr(&fmu, "dob_enabled");
+    let on = lp.inst.get_boolean(&[dob]).unwrap()[0];
+    jump(&lp, &|l| {
+        l.inst.set_boolean(&[dob], &[!on]).unwrap();
+    });
+    lp.steps(100, |_| {});
+    jump(&lp, &|l| {
+        l.inst.set_boolean(&[dob], &[on]).unwrap();
+    });
+    lp.steps(10, |_| {});
+    worst
+}
+
+#[test]
+fn every_siso_kind_switches_modes_and_the_dob_without_a_bump() {
+    // (FMU, Boolean parameters): IMC, AADC, MAADC of the FOPDT FMU and the spec-driven ones.
+    let cases: &[(&str, &[(&str, bool)])] = &[
+        ("FopdtImcMdob.fmu", &[("dob_enabled", false)]),
+        ("FopdtImcMdob.fmu", &[("feedback_from_model", false)]),
+        ("FopdtImcMdob.fmu", &[]),
+        ("ConicalTankMaadc.fmu", &[]),
+        ("TestProblemBAadc.fmu", &[]),
+        ("TestProblemBMaadc.fmu", &[("dob_enabled", false)]),
+        ("TestProblemAAadc.fmu", &[]),
+        ("MassSpringAadc.fmu", &[]),
+    ];
+    for (file, settings) in cases {
+        let jump = largest_jump(file, settings, 0.5, 0.2, 0.37);
+        assert!(jump <= 1e-9, "{file} {settings:?}: jump {jump}");
+    }
+}
+
+#[test]
+fn in_manual_the_dob_sees_the_applied_input() {
+    // The FOPDT controller in manual with y at the model's steady response to u_manual: the
+    // estimate goes to 0 (no disturbance), as the DOB compares y with the applied input.
+    let fmu = open("FopdtImcMdob.fmu");
+    let inst = start(&fmu, &[]);
+    let mut lp = Loop {
+        fmu: &fmu,
+        inst,
+        t: 0.0,
+    };
+    lp.set_auto(false);
+    let u_manual = 0.05;
+    lp.inst
+        .set_real(
+            &[vr(&fmu, "u_manual"), vr(&fmu, "y"), vr(&fmu, "r")],
+            &[u_manual, 12.6 * u_manual, 0.3],
+        )
+        .unwrap();
+    // Start the estimate's history at the same input: the dead time and filters settle.
+    lp.steps(20000, |_| {});
+    let d_hat = lp.inst.get_real(&[vr(&fmu, "d_hat")]).unwrap()[0];
+    assert!(d_hat.abs() < 1e-6, "d_hat = {d_hat}");
+}
