@@ -67,6 +67,47 @@ struct Work {
     external: Vec<f64>,
 }
 
+/// The bilinear (Tustin) discretization of a network at one sample period T, in the causal
+/// realization x̃_{k+1} = A_d x̃_k + B_d w_k, z_k = C_d x̃_k + D_d w_k with M = I − A T/2,
+/// A_d = M⁻¹(I + A T/2), B_d = M⁻¹ B T, C_d = C M⁻¹, D_d = D + C M⁻¹ B T/2; x̃ = M x − B T/2 w
+/// relates it to the trapezoidal state x (x̃ = 0: the controller at rest with no past
+/// inputs). Matrices row-major.
+#[derive(Debug, Clone)]
+struct Tustin {
+    period: f64,
+    ad: Vec<f64>,
+    bd: Vec<f64>,
+    cd: Vec<f64>,
+    dd: Vec<f64>,
+    m: Vec<f64>,
+    /// B T/2, for the change of coordinates of a steady start.
+    half_b: DMatrix<f64>,
+}
+
+impl Tustin {
+    fn new(s: &StateSpace, period: f64) -> Option<Self> {
+        let n = s.states();
+        let m = DMatrix::identity(n, n) - &s.a * (0.5 * period);
+        let inverse = m.clone().try_inverse()?;
+        let ad = &inverse * (DMatrix::identity(n, n) + &s.a * (0.5 * period));
+        let bd = &inverse * &s.b * period;
+        let cd = &s.c * &inverse;
+        let dd = &s.d + &cd * &s.b * (0.5 * period);
+        let all = [&ad, &bd, &cd, &dd, &m];
+        all.iter()
+            .all(|x| x.iter().all(|v| v.is_finite()))
+            .then(|| Self {
+                period,
+                ad: row_major(&ad),
+                bd: row_major(&bd),
+                cd: row_major(&cd),
+                dd: row_major(&dd),
+                m: row_major(&m),
+                half_b: &s.b * (0.5 * period),
+            })
+    }
+}
+
 /// A [`Network`] whose inputs are `external` held (or ramped) signals followed by the
 /// channels of one or more [`DelayLine`]s (one per distinct dead time, in order).
 #[derive(Debug, Clone)]
@@ -83,6 +124,8 @@ pub struct HeldSystem {
     c: Vec<f64>,
     d: Vec<f64>,
     work: Work,
+    /// The Tustin discretization in force (the state is then x̃), if any.
+    tustin: Option<Tustin>,
 }
 
 impl HeldSystem {
@@ -124,7 +167,64 @@ impl HeldSystem {
             x: vec![0.0; n],
             lines,
             work,
+            tustin: None,
         }
+    }
+
+    /// Switches to the Tustin discretization at sample period `period` (state x̃ from now on:
+    /// call it on a system at rest, or settle it afterwards), or back to the exact held
+    /// propagation with None. Returns false, changing nothing, when I − A T/2 is singular.
+    pub fn set_tustin(&mut self, period: Option<f64>) -> bool {
+        match period {
+            None => {
+                self.tustin = None;
+                true
+            }
+            Some(p) => match Tustin::new(&self.system, p) {
+                Some(t) => {
+                    self.tustin = Some(t);
+                    self.work.cached = false;
+                    true
+                }
+                None => false,
+            },
+        }
+    }
+
+    /// The Tustin outputs z_k = C_d x̃ + D_d w at sample instant `t` (the lines' values at
+    /// `t`); the held outputs without a Tustin discretization.
+    pub fn sample_outputs(&mut self, t: f64, external: &[f64]) -> &[f64] {
+        if self.tustin.is_none() {
+            return self.outputs(t, external);
+        }
+        self.fill_inputs(t, 0.0, 0.0, external, &[]);
+        let tustin = self.tustin.as_ref().expect("checked above");
+        let Work { w, z, .. } = &mut self.work;
+        gemv(&tustin.cd, &self.x, z);
+        gemv_add(&tustin.dd, w, z);
+        self.work.cached = false;
+        &self.work.z
+    }
+
+    /// Advances one sample period from sample instant `t` with `external` sampled there (the
+    /// lines given their values from `t` on): x̃ ← A_d x̃ + B_d w with Tustin, the exact
+    /// held propagation over the period otherwise.
+    pub fn sample_advance(&mut self, t: f64, period: f64, external: &[f64]) {
+        let Some(tustin) = &self.tustin else {
+            self.advance(t, period, external, &[]);
+            return;
+        };
+        debug_assert_eq!(tustin.period.to_bits(), period.to_bits());
+        self.fill_inputs(t, 0.0, 0.0, external, &[]);
+        let tustin = self.tustin.as_ref().expect("checked above");
+        let Work { w, scratch, .. } = &mut self.work;
+        gemv(&tustin.ad, &self.x, scratch);
+        gemv_add(&tustin.bd, w, scratch);
+        self.x.copy_from_slice(scratch);
+        for line in &mut self.lines {
+            line.prune(t + period);
+        }
+        self.work.cached = false;
     }
 
     /// The continuous-time form for reference solutions: the network with `extra` external
@@ -216,6 +316,12 @@ impl HeldSystem {
         self.cb = row_major(&(&s.c * &s.b));
         self.c = row_major(&s.c);
         self.d = row_major(&s.d);
+        if let Some(t) = &self.tustin {
+            match Tustin::new(&s, t.period) {
+                Some(t) => self.tustin = Some(t),
+                None => return false,
+            }
+        }
         self.system = s;
         self.work.cached = false;
         true
@@ -382,11 +488,19 @@ impl HeldSystem {
             from += line.width();
             to += c;
         }
-        let rhs = -(&self.system.b * w);
+        let rhs = -(&self.system.b * &w);
         let x = if self.x.is_empty() {
             Some(DVector::zeros(0))
         } else {
             self.system.a.clone().lu().solve(&rhs)
+        };
+        let x = match (&self.tustin, x) {
+            (Some(t), Some(x)) => {
+                let m = DMatrix::from_row_slice(x.len(), x.len(), &t.m);
+                Some(m * x - &t.half_b * &w)
+            }
+            (None, x) => x,
+            (Some(_), None) => None,
         };
         match x {
             Some(x) if x.iter().all(|v| v.is_finite()) => {

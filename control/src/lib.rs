@@ -28,6 +28,7 @@ pub mod ode_loop;
 pub mod persist;
 pub mod propagate;
 pub mod roots;
+pub mod sampled;
 pub mod sensitivity;
 pub mod siso;
 pub mod statespace;

@@ -23,6 +23,7 @@ use crate::history::DelayLine;
 use crate::imc::{check_positive, design_with, ImcDesign};
 use crate::network::{Network, NetworkBuilder};
 use crate::persist::{Persist, PersistError, Reader};
+use crate::sampled::Discretization;
 use crate::tf::{cascade_from_roots, TransferFunction};
 use num_complex::Complex64;
 use serde::{Deserialize, Serialize};
@@ -169,6 +170,8 @@ pub struct SisoMaadc {
     imc_offset: usize,
     /// c's steady state per unit constant input: the direction [`SisoMaadc::rebase`] moves it.
     imc_direction: Vec<f64>,
+    /// The discretization of a sampled controller (None: continuous).
+    sampled: Option<Discretization>,
 }
 
 /// The states of a cascade at the steady state of a unit input, section by section (None
@@ -220,6 +223,7 @@ impl SisoMaadc {
             system: HeldSystem::new(network, 2, line),
             imc_offset,
             imc_direction,
+            sampled: None,
         })
     }
 
@@ -318,11 +322,62 @@ impl SisoMaadc {
         if !usable || !target.is_finite() {
             return false;
         }
-        let now = self.outputs(t, r, y).u;
+        let now = if self.sampled.is_some() {
+            self.sample_outputs(t, r, y).u
+        } else {
+            self.outputs(t, r, y).u
+        };
         let step = (target - now) / sensitivity;
         self.system
             .shift_state(self.imc_offset, &self.imc_direction, step);
         true
+    }
+
+    /// Makes this (at rest) a sampled controller of `period` discretized by `method`;
+    /// settle it afterwards for a steady start. Tustin needs a dead time that is a whole
+    /// number of periods.
+    pub fn set_sampling(&mut self, period: f64, method: Discretization) -> Result<(), DesignError> {
+        check_positive("sample_period", period)?;
+        let theta = self.design.model.delay;
+        if method == Discretization::Tustin {
+            let whole = (theta / period).round() * period;
+            if (whole - theta).abs() > 1e-9 * period.max(theta) {
+                return Err(DesignError::Parameter {
+                    name: "sample_period",
+                    value: period,
+                    expected: "a period that divides the model's dead time (Tustin delays by whole samples)",
+                });
+            }
+            if !self.system.set_tustin(Some(period)) {
+                return Err(DesignError::Parameter {
+                    name: "sample_period",
+                    value: period,
+                    expected:
+                        "a period at which the Tustin transform exists (I − A T/2 is singular)",
+                });
+            }
+        }
+        self.sampled = Some(method);
+        Ok(())
+    }
+
+    /// The outputs at sample instant `t` for the sampled `r` and `y` (the continuous outputs
+    /// for an exact zero-order hold, the Tustin realization's otherwise).
+    pub fn sample_outputs(&mut self, t: f64, r: f64, y: f64) -> Outputs {
+        let z = self.system.sample_outputs(t, &[r, y]);
+        Outputs {
+            u_c: z[0],
+            d_hat: z[1],
+            u: z[2],
+        }
+    }
+
+    /// Advances one sample period from instant `t` with `r` and `y` sampled there, the
+    /// internal model and the DOB seeing `applied` (held over the period).
+    pub fn sample_advance(&mut self, t: f64, period: f64, r: f64, y: f64, applied: Applied) {
+        self.system
+            .record(0, t, &[applied.model_input.0, applied.plant_input.0], &[]);
+        self.system.sample_advance(t, period, &[r, y]);
     }
 
     /// Whether every state is finite.

@@ -23,6 +23,7 @@ pub mod limits;
 pub mod mimo;
 pub mod model;
 pub mod nonlinear;
+pub mod sampling;
 pub mod signal;
 pub mod siso;
 pub mod source;

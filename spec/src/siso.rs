@@ -17,6 +17,8 @@
 //! [limits]                         # optional actuator limits (crate::limits)
 //! u_min = 0.0
 //! u_max = 1.0
+//! [sampling]                       # optional: a discrete-time controller (crate::sampling)
+//! period = 0.5
 //! [start]                          # optional steady start at an operating point
 //! u = 0.3                          # plant input there
 //! y = 1.2                          # measured output there (the setpoint starts at it too)
@@ -117,6 +119,8 @@ pub struct SisoController {
     pub limits: crate::limits::LimitsSpec,
     /// The operating point the controller starts at, in steady state.
     pub start: Option<SteadyStart>,
+    /// Sample period and discretization (period 0: continuous).
+    pub sampling: crate::sampling::SamplingSpec,
 }
 
 /// A steady operating point: every internal state starts at the steady state of plant input
@@ -142,6 +146,8 @@ struct SisoControllerToml {
     limits: crate::limits::LimitsSpec,
     #[serde(default)]
     start: Option<SteadyStart>,
+    #[serde(default)]
+    sampling: crate::sampling::SamplingSpec,
 }
 
 /// Reads a `[model]` table as a SISO model.
@@ -196,11 +202,13 @@ impl SpecBody for SisoController {
             io: t.io,
             limits: t.limits,
             start: t.start,
+            sampling: t.sampling,
         })
     }
 
     fn check(&self) -> Result<()> {
         self.limits.check("limits")?;
+        self.sampling.check("sampling")?;
         if let Some(start) = self.start {
             for (item, value) in [("start.u", start.u), ("start.y", start.y)] {
                 if !value.is_finite() {
@@ -238,6 +246,13 @@ impl SpecBody for SisoController {
         design
             .network()
             .map_err(|e| SpecError::new("model", format!("the design fails: {e}")))?;
+        if self.sampling.period > 0.0 {
+            let mut controller = quell_control::siso::SisoMaadc::new(design)
+                .map_err(|e| SpecError::new("model", format!("the design fails: {e}")))?;
+            controller
+                .set_sampling(self.sampling.period, self.sampling.discretization())
+                .map_err(|e| SpecError::new("sampling.period", e.to_string()))?;
+        }
         Ok(())
     }
 }

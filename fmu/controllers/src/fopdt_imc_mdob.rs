@@ -43,6 +43,10 @@ pub mod vr {
     pub const AUTO: u32 = 3;
     /// Plant input in manual (Real input).
     pub const U_MANUAL: u32 = 18;
+    /// Sample period, 0 for continuous (Real).
+    pub const SAMPLE_PERIOD: u32 = 19;
+    /// Tustin instead of the exact zero-order hold (Boolean).
+    pub const TUSTIN: u32 = 4;
 }
 
 fn actuator() -> crate::siso::Actuator {
@@ -51,6 +55,7 @@ fn actuator() -> crate::siso::Actuator {
         limiter: quell_control::limits::Limiter::default(),
         set: quell_control::limits::Limits::NONE,
         modes: crate::modes::Modes::new(vr::AUTO, vr::U_MANUAL, vr::U),
+        clock: None,
     }
 }
 
@@ -153,18 +158,25 @@ impl Model for FopdtImcMdob {
         ]
         .into_iter()
         .chain(actuator().variables(&quell_control::limits::Limits::NONE, true))
+        .chain(crate::siso::sampling_variables(0.0, false, (vr::SAMPLE_PERIOD, vr::TUSTIN)))
         .collect()
     }
 
-    fn new(_: &(), values: &Values, _: &Setup) -> Result<Self, String> {
+    fn new(_: &(), values: &Values, setup: &Setup) -> Result<Self, String> {
         let mut actuator = actuator();
         actuator.configure(values)?;
-        FopdtMaadc::new(design(values))
-            .map(|controller| Self {
-                controller,
-                actuator,
-            })
-            .map_err(|e| e.to_string())
+        let mut controller = FopdtMaadc::new(design(values)).map_err(|e| e.to_string())?;
+        crate::siso::configure_sampling(
+            controller.controller(),
+            &mut actuator,
+            values,
+            (vr::SAMPLE_PERIOD, vr::TUSTIN),
+            setup,
+        )?;
+        Ok(Self {
+            controller,
+            actuator,
+        })
     }
 
     fn calculate_outputs(&mut self, t: f64, values: &mut Values) {
@@ -181,6 +193,12 @@ impl Model for FopdtImcMdob {
     }
 
     fn calculate_output_rates(&mut self, t: f64, values: &mut Values) {
+        if self.actuator.clock.is_some() {
+            for v in [vr::U, vr::D_HAT, vr::U_C] {
+                values.set_rate(v, 0.0);
+            }
+            return;
+        }
         let (r, y) = (values.real(vr::R), values.real(vr::Y));
         let rates =
             self.controller

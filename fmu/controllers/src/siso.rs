@@ -8,6 +8,7 @@
 use crate::modes::Modes;
 use quell_control::limits::{Limiter, Limits};
 use quell_control::persist::{Persist, Reader};
+use quell_control::sampled::SampleClock;
 use quell_control::siso::{SisoMaadc, SisoMaadcDesign};
 use quell_fmu::{Model, ModelInfo, Setup, Step, Values, Variable};
 use quell_spec::siso::SisoController;
@@ -56,6 +57,62 @@ pub mod vr {
     pub const AUTO: u32 = 4;
     /// Plant input in manual (Real input).
     pub const U_MANUAL: u32 = 17;
+    /// Sample period, 0 for continuous (Real).
+    pub const SAMPLE_PERIOD: u32 = 18;
+    /// Tustin instead of the exact zero-order hold (Boolean).
+    pub const TUSTIN: u32 = 5;
+}
+
+const SAMPLING: (u32, u32) = (vr::SAMPLE_PERIOD, vr::TUSTIN);
+
+/// The sampling parameters of a SISO controller FMU (Real `sample_period`, Boolean `tustin`).
+pub(crate) fn sampling_variables(period: f64, tustin: bool, refs: (u32, u32)) -> Vec<Variable> {
+    vec![
+        Variable::real_parameter(
+            "sample_period",
+            refs.0,
+            period,
+            "Sample period of the discrete-time controller (0: continuous): inputs sampled every period from the start time, plant input held in between",
+        )
+        .unit("s")
+        .min(0.0),
+        Variable::boolean_parameter(
+            "tustin",
+            refs.1,
+            tustin,
+            "Discretize by the bilinear (Tustin) transform instead of the exact zero-order hold (dead time a whole number of periods)",
+        ),
+    ]
+}
+
+/// Makes `controller` a sampled one when the sampling parameters ask for it.
+pub(crate) fn configure_sampling(
+    controller: &mut SisoMaadc,
+    actuator: &mut Actuator,
+    values: &Values,
+    refs: (u32, u32),
+    setup: &Setup,
+) -> Result<(), String> {
+    let period = values.real(refs.0);
+    if !(period.is_finite() && period >= 0.0) {
+        return Err(format!(
+            "sample_period = {period}: expected a finite period ≥ 0 (0: continuous)"
+        ));
+    }
+    if period == 0.0 {
+        actuator.clock = None;
+        return Ok(());
+    }
+    let method = if values.boolean(refs.1) {
+        quell_control::sampled::Discretization::Tustin
+    } else {
+        quell_control::sampled::Discretization::Zoh
+    };
+    controller
+        .set_sampling(period, method)
+        .map_err(|e| e.to_string())?;
+    actuator.clock = Some(SampleClock::new(period, setup.start, 3));
+    Ok(())
 }
 
 /// The steady-start parameters of a SISO controller FMU (Real `u_start`, `y_start`, Boolean
@@ -114,6 +171,7 @@ fn actuator() -> Actuator {
         limiter: Limiter::default(),
         set: Limits::NONE,
         modes: Modes::new(vr::AUTO, vr::U_MANUAL, vr::OUTPUT),
+        clock: None,
     }
 }
 
@@ -126,6 +184,9 @@ pub(crate) fn save_with_limiter<C: Persist>(
     controller.save(out);
     actuator.limiter.save(out);
     actuator.modes.save(out);
+    if let Some(clock) = &actuator.clock {
+        clock.save(out);
+    }
 }
 
 /// Loads what [`save_with_limiter`] saved; on error nothing changed.
@@ -136,19 +197,24 @@ pub(crate) fn load_with_limiter<C: Persist + Clone>(
 ) -> Result<(), String> {
     let mut reader = Reader::new(state);
     let (mut c, mut l, mut m) = (controller.clone(), actuator.limiter, actuator.modes);
+    let mut clock = actuator.clock.clone();
     c.load(&mut reader)
         .and_then(|()| l.load(&mut reader))
         .and_then(|()| m.load(&mut reader))
+        .and_then(|()| clock.as_mut().map_or(Ok(()), |k| k.load(&mut reader)))
         .and_then(|()| reader.finish())
         .map_err(|e| e.to_string())?;
     *controller = c;
     actuator.limiter = l;
     actuator.modes = m;
+    actuator.clock = clock;
     Ok(())
 }
 
 /// The controller's outputs at `t` with the plant input as applied: in manual the limited
-/// u_manual, else the limited controller output (after the mode's bumpless re-initialization).
+/// u_manual, else the limited controller output (after the mode's bumpless re-initialization);
+/// for a sampled controller the outputs held since the last sample, or those of a sample due
+/// at `t`.
 pub(crate) fn siso_outputs(
     controller: &mut SisoMaadc,
     actuator: &mut Actuator,
@@ -156,20 +222,75 @@ pub(crate) fn siso_outputs(
     values: &Values,
     inputs: (u32, u32),
 ) -> quell_control::siso::Outputs {
+    if let Some(clock) = &actuator.clock {
+        if !clock.due(t) {
+            let held = clock.held();
+            return quell_control::siso::Outputs {
+                u: held[0],
+                u_c: held[1],
+                d_hat: held[2],
+            };
+        }
+    }
     let (r, y) = (values.real(inputs.0), values.real(inputs.1));
     let manual = actuator.modes.manual(values);
     let limits = actuator.current(values);
-    let applied_manual = actuator
-        .limiter
-        .value(&limits, t, actuator.modes.manual_input(values).0);
     actuator.modes.sync(controller, t, r, y, values);
-    let mut out = controller.outputs(t, r, y);
-    out.u = if manual {
-        applied_manual
+    let mut out = if actuator.clock.is_some() {
+        controller.sample_outputs(t, r, y)
     } else {
-        actuator.limiter.value(&limits, t, out.u)
+        controller.outputs(t, r, y)
     };
+    let wanted = if manual {
+        actuator.modes.manual_input(values).0
+    } else {
+        out.u
+    };
+    out.u = actuator.limiter.value(&limits, t, wanted);
     out
+}
+
+/// Every sample instant of the step [t, t + h) of a sampled controller: at each, the inputs
+/// there (moved along their slopes when the master ramps them), the plant input limited and
+/// held, the internal model and the DOB given the applied input, one period propagated.
+fn step_sampled(
+    controller: &mut SisoMaadc,
+    actuator: &mut Actuator,
+    t: f64,
+    h: f64,
+    values: &Values,
+    inputs: (u32, u32),
+) {
+    let (r, y) = (values.real(inputs.0), values.real(inputs.1));
+    let (dr, dy) = if values.interpolating() {
+        (values.slope(inputs.0), values.slope(inputs.1))
+    } else {
+        (0.0, 0.0)
+    };
+    let limits = actuator.current(values);
+    let manual = actuator.modes.manual(values);
+    let anti_windup = manual || values.boolean(actuator.refs.3);
+    while let Some(at) = actuator.clock.as_ref().and_then(|c| c.next_before(t + h)) {
+        let (rk, yk) = (r + dr * (at - t), y + dy * (at - t));
+        actuator.modes.sync(controller, at, rk, yk, values);
+        let out = controller.sample_outputs(at, rk, yk);
+        let wanted = if manual {
+            actuator.modes.manual_input(values).0
+        } else {
+            out.u
+        };
+        let period = actuator.clock.as_ref().map_or(h, SampleClock::period);
+        let u = actuator.limiter.value(&limits, at, wanted);
+        let raw = quell_control::siso::Applied {
+            model_input: (out.u_c, 0.0),
+            plant_input: (out.u, 0.0),
+        };
+        controller.sample_advance(at, period, rk, yk, raw.limited_to((u, 0.0), anti_windup));
+        actuator.limiter.record(at, u, period);
+        if let Some(clock) = actuator.clock.as_mut() {
+            clock.taken(&[u, out.u_c, out.d_hat]);
+        }
+    }
 }
 
 fn design_from(spec: &SisoControllerSpec, values: &Values) -> Result<SisoMaadcDesign, String> {
@@ -194,6 +315,8 @@ pub(crate) struct Actuator {
     pub set: Limits,
     /// Automatic or manual, and the bumpless transfers.
     pub modes: Modes,
+    /// The sample clock of a sampled controller (None: continuous).
+    pub clock: Option<SampleClock>,
 }
 
 impl Actuator {
@@ -225,9 +348,12 @@ impl Actuator {
         Ok(())
     }
 
-    /// An error when limits are set: the continuous-time reference is the unlimited loop.
+    /// An error when limits are set or the controller is sampled: the continuous-time
+    /// reference is the unlimited continuous loop.
     pub fn unlimited(&self) -> Result<(), String> {
-        if self.set == Limits::NONE {
+        if self.clock.is_some() {
+            Err("the controller is sampled (sample_period > 0); the continuous-time reference covers continuous controllers only".into())
+        } else if self.set == Limits::NONE {
             Ok(())
         } else {
             Err("the controller's actuator limits are set; the continuous-time reference covers unlimited loops only".into())
@@ -255,6 +381,9 @@ impl Actuator {
     /// The slope of the applied plant input `applied` for the controller's raw slope `rate`
     /// (the manual input's slope in manual; over a step as long as the last).
     pub fn output_rate(&self, applied: f64, rate: f64, values: &Values) -> f64 {
+        if self.clock.is_some() {
+            return 0.0;
+        }
         let rate = if self.modes.manual(values) {
             self.modes.manual_input(values).1
         } else {
@@ -278,6 +407,16 @@ pub(crate) fn step_siso(
     inputs: (u32, u32),
 ) -> Result<Step, String> {
     let (r, y) = (values.real(inputs.0), values.real(inputs.1));
+    if actuator.clock.is_some() {
+        step_sampled(controller, actuator, t, h, values, inputs);
+        return if controller.is_finite() {
+            Ok(Step::Complete)
+        } else {
+            Err(format!(
+                "the controller state became non-finite (r = {r}, y = {y})"
+            ))
+        };
+    }
     let (dr, dy) = (values.slope(inputs.0), values.slope(inputs.1));
     let ramp = values.interpolating();
     let limits = actuator.current(values);
@@ -383,6 +522,11 @@ impl Model for SisoSpecController {
         .into_iter()
         .chain(actuator().variables(&spec.body.limits.limits(), spec.body.limits.anti_windup))
         .chain(start_variables(spec.body.start, START))
+        .chain(sampling_variables(
+            spec.body.sampling.period,
+            spec.body.sampling.method == quell_spec::sampling::Method::Tustin,
+            SAMPLING,
+        ))
         .collect()
     }
 
@@ -412,6 +556,12 @@ impl Model for SisoSpecController {
     }
 
     fn calculate_output_rates(&mut self, t: f64, values: &mut Values) {
+        if self.actuator.clock.is_some() {
+            for v in [vr::OUTPUT, vr::ESTIMATE, vr::U_C] {
+                values.set_rate(v, 0.0);
+            }
+            return;
+        }
         let rates = self.controller.rates(
             t,
             values.real(vr::SETPOINT),
