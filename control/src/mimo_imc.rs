@@ -146,6 +146,8 @@ pub struct MimoImc {
     /// The limiter's corrections of u_c and u at the step's start, and a corrected block.
     fix: Vec<f64>,
     fixed: Vec<f64>,
+    /// The observer's C_Q(0) and G_o(0), for a steady start (None without a DOB).
+    observer_dc: Option<(nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>)>,
 }
 
 type Elements = Vec<(usize, usize, TransferFunction)>;
@@ -416,6 +418,10 @@ impl MimoImc {
             zeros: vec![0.0; n],
             fix: vec![0.0; 2 * n],
             fixed: vec![0.0; n],
+            observer_dc: observer.map(|o| {
+                let dc = |m: &TfMatrix| m.eval(num_complex::Complex64::new(0.0, 0.0)).map(|c| c.re);
+                (dc(&o.inverse), dc(&o.model))
+            }),
         })
     }
 
@@ -623,34 +629,40 @@ impl MimoImc {
     }
 
     /// Puts every internal state at the steady state of measurements `y` with plant inputs
-    /// `u` and setpoints at `y`: the internal model driven by u_c = u + D̂, the DOB at
-    /// D̂ = G(0)⁻¹ y − u. `model` is the model matrix the controller was built for. Returns
-    /// false when there is no steady state (singular G(0) or dynamics).
+    /// `u` and setpoints at `y`: the DOB at D̂ = C_Q(0)·(y − G_o(0)·u) (its own observer's DC
+    /// gains: G(0)⁻¹ y − u for the full observer, the diagonal form for the improved one), the
+    /// internal model driven by u_c = u + D̂. `model` is the model matrix the controller was
+    /// built for. Returns false when there is no steady state (singular dynamics).
     pub fn settle(&mut self, model: &TfMatrix, y: &[f64], u: &[f64]) -> bool {
         let n = self.n;
         let g0 = model
             .eval(num_complex::Complex64::new(0.0, 0.0))
             .map(|c| c.re);
-        let d_hat: Vec<f64> = if self.dob {
-            match g0
-                .clone()
-                .lu()
-                .solve(&nalgebra::DVector::from_column_slice(y))
-            {
-                Some(x) => x.iter().zip(u).map(|(a, b)| a - b).collect(),
-                None => return false,
-            }
-        } else {
-            vec![0.0; n]
+        let times = |m: &nalgebra::DMatrix<f64>, x: &[f64]| -> Vec<f64> {
+            (0..m.nrows())
+                .map(|i| (0..m.ncols()).map(|j| m[(i, j)] * x[j]).sum())
+                .collect()
         };
+        let (d_hat, v): (Vec<f64>, Vec<f64>) = match (&self.observer_dc, self.dob) {
+            (Some((inverse, observed)), true) => {
+                let v: Vec<f64> = y
+                    .iter()
+                    .zip(times(observed, u))
+                    .map(|(a, b)| a - b)
+                    .collect();
+                (times(inverse, &v), v)
+            }
+            _ => (
+                vec![0.0; n],
+                y.iter().zip(times(&g0, u)).map(|(a, b)| a - b).collect(),
+            ),
+        };
+        if !d_hat.iter().all(|d| d.is_finite()) {
+            return false;
+        }
         let u_c: Vec<f64> = u.iter().zip(&d_hat).map(|(a, b)| a + b).collect();
-        let y_model: Vec<f64> = (0..n)
-            .map(|i| (0..n).map(|j| g0[(i, j)] * u_c[j]).sum())
-            .collect();
+        let y_model = times(&g0, &u_c);
         let e = y_model.clone();
-        let v: Vec<f64> = (0..n)
-            .map(|i| y[i] - (0..n).map(|j| g0[(i, j)] * u[j]).sum::<f64>())
-            .collect();
         let mut delayed = Vec::new();
         for g in &self.groups {
             delayed.extend_from_slice(match g {

@@ -19,6 +19,9 @@
 //! [[controller]]                      # imc-matrix: C elements, u ← e of an output
 //! output = "u1"
 //! input = "y1"
+//! [start]                             # optional steady start at an operating point
+//! u = [0.5, 0.2]                      # plant inputs there
+//! y = [1.0, 0.8]                      # measured outputs there (the setpoints start at them)
 //! ```
 //!
 //! A plant spec has the same `inputs`, `outputs` and model, and `structure = "v"` reads the
@@ -107,6 +110,19 @@ pub struct MimoController {
     pub prefilter: Option<Prefilter>,
     /// Actuator limits per plant input.
     pub limits: crate::limits::MimoLimitsSpec,
+    /// The operating point the controller starts at, in steady state.
+    pub start: Option<MimoStart>,
+}
+
+/// A steady operating point of a MIMO controller: plant inputs `u` (one per input) and
+/// measurements `y` (one per output); the setpoints are expected at `y`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MimoStart {
+    /// Plant inputs at the operating point.
+    pub u: Vec<f64>,
+    /// Measured outputs at the operating point.
+    pub y: Vec<f64>,
 }
 
 #[derive(Deserialize)]
@@ -130,6 +146,8 @@ struct MimoControllerToml {
     prefilter: Option<Prefilter>,
     #[serde(default)]
     limits: crate::limits::MimoLimitsSpec,
+    #[serde(default)]
+    start: Option<MimoStart>,
 }
 
 fn positive_list(item: &str, values: &[f64]) -> Result<()> {
@@ -274,12 +292,32 @@ impl SpecBody for MimoController {
             max_substep: t.max_substep,
             prefilter: t.prefilter,
             limits: t.limits,
+            start: t.start,
         })
     }
 
     fn check(&self) -> Result<()> {
         let n = self.loops();
         self.limits.check("limits", self.model.inputs.len())?;
+        if let Some(start) = &self.start {
+            for (item, values, count) in [
+                ("start.u", &start.u, self.model.inputs.len()),
+                ("start.y", &start.y, n),
+            ] {
+                if values.len() != count {
+                    return Err(SpecError::new(
+                        item,
+                        format!("{} values; expected {count}, one per signal", values.len()),
+                    ));
+                }
+                if let Some(bad) = values.iter().find(|v| !v.is_finite()) {
+                    return Err(SpecError::new(
+                        item,
+                        format!("{bad}; expected finite values"),
+                    ));
+                }
+            }
+        }
         if self.model.inputs.len() != n {
             return Err(SpecError::new(
                 "inputs",

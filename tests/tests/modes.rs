@@ -139,3 +139,61 @@ fn in_manual_the_dob_sees_the_applied_input() {
     let d_hat = lp.inst.get_real(&[vr(&fmu, "d_hat")]).unwrap()[0];
     assert!(d_hat.abs() < 1e-6, "d_hat = {d_hat}");
 }
+
+/// The names of `fmu`'s variables that start with `prefix`, without it.
+fn suffixes(fmu: &Fmu, prefix: &str) -> Vec<String> {
+    fmu.description
+        .model_variables
+        .variables
+        .iter()
+        .filter_map(|v| v.name.strip_prefix(prefix).map(str::to_string))
+        .collect()
+}
+
+#[test]
+fn mimo_controllers_started_at_an_operating_point_stay_there() {
+    // Every MIMO kind: direct (IMC), inverted (C and K), V structure, with the MIMO DOB and
+    // with the improved DOB. Inputs r = y = y_start; the plant inputs stay at u_start.
+    for file in [
+        "FourTankDirect.fmu",
+        "WoodBerryInverted.fmu",
+        "FourTankVImc.fmu",
+        "ShellHeavyOilMaadc.fmu",
+        "GrindingCircuitMaadc.fmu",
+    ] {
+        let fmu = open(file);
+        let (inputs, outputs) = (suffixes(&fmu, "u_start_"), suffixes(&fmu, "y_start_"));
+        let u0: Vec<f64> = (0..inputs.len()).map(|j| 0.3 - 0.25 * j as f64).collect();
+        let y0: Vec<f64> = (0..outputs.len()).map(|i| 1.0 + 0.5 * i as f64).collect();
+        let inst = fmu.instantiate("start").unwrap();
+        inst.setup_experiment(None, 0.0, None).unwrap();
+        inst.enter_initialization_mode().unwrap();
+        for (j, u) in inputs.iter().enumerate() {
+            inst.set_real(&[vr(&fmu, &format!("u_start_{u}"))], &[u0[j]])
+                .unwrap();
+        }
+        for (i, y) in outputs.iter().enumerate() {
+            inst.set_real(&[vr(&fmu, &format!("y_start_{y}"))], &[y0[i]])
+                .unwrap();
+            inst.set_real(&[vr(&fmu, &format!("r_{y}")), vr(&fmu, y)], &[y0[i], y0[i]])
+                .unwrap();
+        }
+        inst.set_boolean(&[vr(&fmu, "steady_start")], &[true])
+            .unwrap();
+        inst.exit_initialization_mode().unwrap();
+        let u_vrs: Vec<u32> = inputs.iter().map(|u| vr(&fmu, u)).collect();
+        let mut t = 0.0;
+        for k in 0..2000 {
+            let u = inst.get_real(&u_vrs).unwrap();
+            for (j, (got, want)) in u.iter().zip(&u0).enumerate() {
+                assert!(
+                    (got - want).abs() <= 1e-9,
+                    "{file}: {} = {got} at step {k}, started at {want}",
+                    inputs[j]
+                );
+            }
+            inst.do_step(t, 0.05).unwrap();
+            t += 0.05;
+        }
+    }
+}

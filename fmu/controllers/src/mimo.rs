@@ -39,6 +39,9 @@ mod vr {
     pub const DOB_ENABLED: u32 = 0;
     pub const ANTI_WINDUP: u32 = 1;
     pub const KEEP_DIRECTION: u32 = 2;
+    pub const STEADY_START: u32 = 3;
+    pub const U_START: u32 = 1000;
+    pub const Y_START: u32 = 1100;
 }
 
 fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
@@ -176,7 +179,59 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
             );
         }
     }
+    let start = body.start.as_ref();
+    for (j, u) in body.model.inputs.iter().enumerate() {
+        v.push(Variable::real_parameter(
+            format!("u_start_{u}"),
+            vr::U_START + j as u32,
+            start.map_or(0.0, |s| s.u[j]),
+            format!("Plant input {u} at the operating point the controller starts at (with steady_start)"),
+        ));
+    }
+    for (i, y) in body.model.outputs.iter().enumerate() {
+        v.push(Variable::real_parameter(
+            format!("y_start_{y}"),
+            vr::Y_START + i as u32,
+            start.map_or(0.0, |s| s.y[i]),
+            format!("Measured {y} at that operating point; its setpoint is expected there too"),
+        ));
+    }
+    v.push(Variable::boolean_parameter(
+        "steady_start",
+        vr::STEADY_START,
+        start.is_some(),
+        "Start every internal state (internal models, DOB, filters, dead-time histories) at the steady state of u_start_* and y_start_*, so that a loop started there stays there",
+    ));
     v
+}
+
+/// Puts `imc` at the steady state the start parameters ask for, if they do.
+fn apply_start(
+    imc: &mut MimoImc,
+    spec: &MimoControllerSpec,
+    values: &Values,
+) -> Result<(), String> {
+    if !values.boolean(vr::STEADY_START) {
+        return Ok(());
+    }
+    let body = &spec.body;
+    let u: Vec<f64> = (0..body.model.inputs.len() as u32)
+        .map(|j| values.real(vr::U_START + j))
+        .collect();
+    let y: Vec<f64> = (0..body.loops() as u32)
+        .map(|i| values.real(vr::Y_START + i))
+        .collect();
+    if let Some(bad) = u.iter().chain(&y).find(|v| !v.is_finite()) {
+        return Err(format!(
+            "steady_start: u_start_*/y_start_* value {bad} is not finite"
+        ));
+    }
+    let model = body.model_matrix().map_err(|e| e.to_string())?;
+    if imc.settle(&model, &y, &u) {
+        Ok(())
+    } else {
+        Err("steady_start: the model has no steady state (G(0) is singular)".into())
+    }
 }
 
 /// Whether the applied input vector keeps the direction of the move (anti-windup and
@@ -411,8 +466,10 @@ impl Model for MimoSpecController {
     fn new(spec: &MimoControllerSpec, values: &Values, _: &Setup) -> Result<Self, String> {
         let n = spec.body.loops();
         let m = spec.body.model.inputs.len();
+        let mut imc = Self::build(spec, values)?;
+        apply_start(&mut imc, spec, values)?;
         let mut c = Self {
-            imc: Self::build(spec, values)?,
+            imc,
             n,
             dob: !spec.body.dob_lambda.is_empty(),
             r: vec![0.0; n],
