@@ -148,6 +148,8 @@ pub struct MimoImc {
     fixed: Vec<f64>,
     /// The observer's C_Q(0) and G_o(0), for a steady start (None without a DOB).
     observer_dc: Option<(nalgebra::DMatrix<f64>, nalgebra::DMatrix<f64>)>,
+    /// The blocks of C: (row i, column j, first state, direction of a bumpless move).
+    c_blocks: Vec<(usize, usize, usize, Vec<f64>)>,
 }
 
 type Elements = Vec<(usize, usize, TransferFunction)>;
@@ -359,13 +361,24 @@ impl MimoImc {
             .map(|i| setpoints[i].clone() - net.input(n + i) + y_model[i].clone())
             .collect();
         let mut u_c = vec![Signal::zero(); n];
+        let mut c_blocks = Vec::with_capacity(c_el.len());
         for (i, j, g) in &c_el {
             let input = if g.delay > 0.0 {
                 net.input(channel(find(Source::Error, g.delay), *j))
             } else {
                 e[*j].clone()
             };
-            let out = net.chain(&rational(g).cascade(), input);
+            let cascade = rational(g).cascade();
+            let offset = net.states();
+            let states = cascade.iter().map(|s| s.states()).sum::<usize>();
+            c_blocks.push((
+                *i,
+                *j,
+                offset,
+                crate::network::unit_steady_state(&cascade),
+                states,
+            ));
+            let out = net.chain(&cascade, input);
             u_c[*i] = u_c[*i].clone() + out;
         }
         for (i, j, g) in &k_el {
@@ -405,8 +418,21 @@ impl MimoImc {
             .iter()
             .map(|(_, d)| DelayLine::new(*d, vec![0.0; n]))
             .collect::<Result<Vec<_>, _>>()?;
+        let network = net.build(&outputs);
+        // A block without a steady state (an integrating element) moves by its row of C.
+        let c_blocks = c_blocks
+            .into_iter()
+            .map(|(i, j, offset, direction, states)| {
+                let direction = direction.unwrap_or_else(|| {
+                    (0..states)
+                        .map(|k| network.system.c[(OUT_U * n + i, offset + k)])
+                        .collect()
+                });
+                (i, j, offset, direction)
+            })
+            .collect();
         Ok(Self {
-            system: HeldSystem::with_lines(net.build(&outputs), 2 * n, lines),
+            system: HeldSystem::with_lines(network, 2 * n, lines),
             n,
             groups: list.into_iter().map(|(s, _)| s).collect(),
             dob: c_q.is_some(),
@@ -422,6 +448,7 @@ impl MimoImc {
                 let dc = |m: &TfMatrix| m.eval(num_complex::Complex64::new(0.0, 0.0)).map(|c| c.re);
                 (dc(&o.inverse), dc(&o.model))
             }),
+            c_blocks,
         })
     }
 
@@ -675,6 +702,33 @@ impl MimoImc {
         }
         let w: Vec<f64> = y.iter().chain(y).copied().collect();
         self.system.settle_with(&w, &delayed)
+    }
+
+    /// Re-initializes the controller matrix C (and only it) so that the plant inputs it
+    /// computes at `t` for `r` and `y` are `target`: the blocks of each column j move along
+    /// their own steady state by α_j, with α solving S α = target − u for the sensitivity S of
+    /// the plant inputs to those moves. The bumpless transfer of a switch to automatic.
+    /// Returns false, changing nothing, when S is singular (a static C).
+    pub fn rebase(&mut self, t: f64, r: &[f64], y: &[f64], target: &[f64]) -> bool {
+        let n = self.n;
+        let mut s = nalgebra::DMatrix::<f64>::zeros(n, n);
+        for (i, j, offset, direction) in &self.c_blocks {
+            s[(*i, *j)] += self
+                .system
+                .output_sensitivity(OUT_U * n + i, *offset, direction);
+        }
+        let now = self.outputs(t, r, y).u.to_vec();
+        let gap = nalgebra::DVector::from_iterator(n, target.iter().zip(&now).map(|(a, b)| a - b));
+        let Some(alpha) = s.lu().solve(&gap) else {
+            return false;
+        };
+        if !alpha.iter().all(|a| a.is_finite()) {
+            return false;
+        }
+        for (_, j, offset, direction) in &self.c_blocks {
+            self.system.shift_state(*offset, direction, alpha[*j]);
+        }
+        true
     }
 
     /// Whether every state is finite.

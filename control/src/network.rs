@@ -82,6 +82,11 @@ impl NetworkBuilder {
         }
     }
 
+    /// The number of states added so far (where the next block's states start).
+    pub fn states(&self) -> usize {
+        self.states
+    }
+
     /// External input `i` as a signal.
     pub fn input(&self, i: usize) -> Signal {
         assert!(
@@ -159,4 +164,18 @@ impl NetworkBuilder {
 pub struct Network {
     /// The combined system.
     pub system: StateSpace,
+}
+
+/// The states of a cascade at the steady state of a unit input, section by section (None
+/// when a section has a pole at s = 0): the direction in which a bumpless transfer moves a
+/// controller block.
+pub fn unit_steady_state(cascade: &[StateSpace]) -> Option<Vec<f64>> {
+    let mut out: Vec<f64> = Vec::new();
+    let mut input = 1.0;
+    for section in cascade {
+        let x = section.a.clone().lu().solve(&(-&section.b * input))?;
+        input = (&section.c * &x)[(0, 0)] + section.d[(0, 0)] * input;
+        out.extend(x.iter());
+    }
+    out.iter().all(|v| v.is_finite()).then_some(out)
 }

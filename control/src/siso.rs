@@ -174,19 +174,6 @@ pub struct SisoMaadc {
     sampled: Option<Discretization>,
 }
 
-/// The states of a cascade at the steady state of a unit input, section by section (None
-/// when a section has a pole at s = 0).
-fn unit_steady_state(cascade: &[crate::statespace::StateSpace]) -> Option<Vec<f64>> {
-    let mut out: Vec<f64> = Vec::new();
-    let mut input = 1.0;
-    for section in cascade {
-        let x = section.a.clone().lu().solve(&(-&section.b * input))?;
-        input = (&section.c * &x)[(0, 0)] + section.d[(0, 0)] * input;
-        out.extend(x.iter());
-    }
-    out.iter().all(|v| v.is_finite()).then_some(out)
-}
-
 /// Where c's states start in `network` and the direction [`SisoMaadc::rebase`] moves them:
 /// c's steady state per unit input, or, for an integrating c (no steady state), the
 /// smallest move that changes the plant input (the plant-input row of C over c's states).
@@ -205,7 +192,7 @@ fn imc_block(
         .map(|j| network.system.c[(2, offset + j)])
         .collect();
     let sensitivity = |d: &[f64]| d.iter().zip(&row).map(|(a, b)| a * b).sum::<f64>();
-    let direction = match unit_steady_state(&cascade) {
+    let direction = match crate::network::unit_steady_state(&cascade) {
         Some(d) if sensitivity(&d).abs() > 1e-12 * d.iter().map(|v| v.abs()).sum::<f64>() => d,
         _ => row.clone(),
     };

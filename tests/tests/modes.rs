@@ -197,3 +197,65 @@ fn mimo_controllers_started_at_an_operating_point_stay_there() {
         }
     }
 }
+
+#[test]
+fn mimo_controllers_switch_from_manual_to_automatic_without_a_bump() {
+    for file in [
+        "FourTankDirect.fmu",
+        "WoodBerryInverted.fmu",
+        "FourTankVImc.fmu",
+        "ShellHeavyOilMaadc.fmu",
+        "GrindingCircuitMaadc.fmu",
+        "WoodBerryQibing.fmu",
+    ] {
+        let fmu = open(file);
+        let (inputs, outputs) = (suffixes(&fmu, "u_manual_"), suffixes(&fmu, "y_start_"));
+        let inst = start(&fmu, &[]);
+        for (i, y) in outputs.iter().enumerate() {
+            let value = 0.4 + 0.1 * i as f64;
+            inst.set_real(
+                &[vr(&fmu, &format!("r_{y}")), vr(&fmu, y)],
+                &[value + 0.2, value],
+            )
+            .unwrap();
+        }
+        let u_vrs: Vec<u32> = inputs.iter().map(|u| vr(&fmu, u)).collect();
+        let mut t = 0.0;
+        let run = |n: usize, t: &mut f64| {
+            for _ in 0..n {
+                inst.do_step(*t, 0.05).unwrap();
+                *t += 0.05;
+            }
+        };
+        run(100, &mut t);
+        let automatic = inst.get_real(&u_vrs).unwrap();
+        let manual: Vec<f64> = (0..inputs.len()).map(|j| 0.1 + 0.2 * j as f64).collect();
+        inst.set_boolean(&[vr(&fmu, "auto")], &[false]).unwrap();
+        for (j, u) in inputs.iter().enumerate() {
+            inst.set_real(&[vr(&fmu, &format!("u_manual_{u}"))], &[manual[j]])
+                .unwrap();
+        }
+        assert!(
+            automatic
+                .iter()
+                .zip(&manual)
+                .any(|(a, m)| (a - m).abs() > 1e-3),
+            "{file}: a real switch"
+        );
+        for _ in 0..200 {
+            assert_eq!(inst.get_real(&u_vrs).unwrap(), manual, "{file} in manual");
+            run(1, &mut t);
+        }
+        let before = inst.get_real(&u_vrs).unwrap();
+        inst.set_boolean(&[vr(&fmu, "auto")], &[true]).unwrap();
+        let after = inst.get_real(&u_vrs).unwrap();
+        for (b, a) in before.iter().zip(&after) {
+            assert!(
+                (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
+                "{file}: {before:?} -> {after:?}"
+            );
+        }
+        run(50, &mut t);
+        assert!(inst.get_real(&u_vrs).unwrap().iter().all(|u| u.is_finite()));
+    }
+}

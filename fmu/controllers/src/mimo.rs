@@ -40,6 +40,8 @@ mod vr {
     pub const ANTI_WINDUP: u32 = 1;
     pub const KEEP_DIRECTION: u32 = 2;
     pub const STEADY_START: u32 = 3;
+    pub const AUTO: u32 = 4;
+    pub const U_MANUAL: u32 = 1200;
     pub const U_START: u32 = 1000;
     pub const Y_START: u32 = 1100;
 }
@@ -66,11 +68,36 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
         ));
         all_inputs.push(y.clone());
     }
+    v.push(Variable::input(
+        "auto",
+        vr::AUTO,
+        quell_fmu::Kind::Boolean { start: Some(true) },
+        "Automatic (true) or manual (false): in manual the plant inputs are u_manual_*, the controller tracks them; switching to automatic is bumpless",
+    ));
+    let mut manual_inputs = vec!["auto".to_string()];
+    for (j, u) in body.model.inputs.iter().enumerate() {
+        v.push(Variable::real_input(
+            format!("u_manual_{u}"),
+            vr::U_MANUAL + j as u32,
+            0.0,
+            format!("Plant input {u} in manual (within its limits)"),
+        ));
+        manual_inputs.push(format!("u_manual_{u}"));
+    }
     let deps: Vec<&str> = all_inputs.iter().map(String::as_str).collect();
+    let output_deps: Vec<&str> = deps
+        .iter()
+        .copied()
+        .chain(manual_inputs.iter().map(String::as_str))
+        .collect();
     for (j, u) in body.model.inputs.iter().enumerate() {
         v.push(
-            Variable::real_output(u.clone(), vr::OUTPUT + j as u32, format!("Plant input {u}"))
-                .depends_on(&deps),
+            Variable::real_output(
+                u.clone(),
+                vr::OUTPUT + j as u32,
+                format!("Plant input {u} (u_manual_{u} in manual)"),
+            )
+            .depends_on(&output_deps),
         );
     }
     for (i, y) in body.model.outputs.iter().enumerate() {
@@ -264,9 +291,37 @@ pub struct MimoSpecController {
     applied_c: Vec<f64>,
     applied_s: Vec<f64>,
     applied_cs: Vec<f64>,
+    /// Whether the last communication point was in manual.
+    manual: bool,
 }
 
 impl MimoSpecController {
+    /// Whether the FMU is in manual now.
+    fn in_manual(values: &Values) -> bool {
+        !values.boolean(vr::AUTO)
+    }
+
+    /// On the first point in automatic after manual, re-initializes C so that the plant
+    /// inputs continue from the outputs before the switch (the bumpless transfer).
+    fn sync(&mut self, t: f64, values: &Values) {
+        let manual = Self::in_manual(values);
+        if !manual && self.manual {
+            for j in 0..self.applied.len() {
+                self.applied[j] = values.real(vr::OUTPUT + j as u32);
+            }
+            self.imc.rebase(t, &self.r, &self.y, &self.applied);
+        }
+        self.manual = manual;
+    }
+
+    /// In manual, the applied inputs (each within its limits) and their slopes.
+    fn apply_manual(&mut self, t: f64, values: &Values, ramp: bool) {
+        for j in 0..self.applied.len() {
+            let vr = vr::U_MANUAL + j as u32;
+            self.applied[j] = self.limiters[j].value(&self.limits[j], t, values.real(vr));
+            self.applied_s[j] = if ramp { values.slope(vr) } else { 0.0 };
+        }
+    }
     /// Reads the limit parameters, or says which is unusable.
     fn configure(&mut self, spec: &MimoControllerSpec, values: &Values) -> Result<(), String> {
         for (j, name) in spec.body.model.inputs.iter().enumerate() {
@@ -486,6 +541,7 @@ impl Model for MimoSpecController {
             applied_c: vec![0.0; m],
             applied_s: vec![0.0; m],
             applied_cs: vec![0.0; m],
+            manual: false,
         };
         c.configure(spec, values)?;
         Ok(c)
@@ -493,6 +549,7 @@ impl Model for MimoSpecController {
 
     fn calculate_outputs(&mut self, t: f64, values: &mut Values) {
         self.read(values);
+        self.sync(t, values);
         let out = self.imc.outputs(t, &self.r, &self.y);
         self.raw.copy_from_slice(out.u);
         for (i, e) in out.e.iter().enumerate() {
@@ -503,7 +560,11 @@ impl Model for MimoSpecController {
                 values.set_real(vr::ESTIMATE + j as u32, *d);
             }
         }
-        self.limit(t, keeps_direction(values));
+        if self.manual {
+            self.apply_manual(t, values, false);
+        } else {
+            self.limit(t, keeps_direction(values));
+        }
         for (j, u) in self.applied.iter().enumerate() {
             values.set_real(vr::OUTPUT + j as u32, *u);
         }
@@ -524,6 +585,11 @@ impl Model for MimoSpecController {
         for (j, a) in self.applied.iter_mut().enumerate() {
             *a = values.real(vr::OUTPUT + j as u32);
         }
+        if Self::in_manual(values) {
+            for j in 0..self.raw_s.len() {
+                self.raw_s[j] = values.slope(vr::U_MANUAL + j as u32);
+            }
+        }
         self.limit_rates(None, keeps_direction(values));
         for (j, s) in self.applied_s.iter().enumerate() {
             values.set_rate(vr::OUTPUT + j as u32, *s);
@@ -531,25 +597,38 @@ impl Model for MimoSpecController {
     }
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<Step, String> {
-        if self.limits.iter().all(|l| *l == Limits::NONE) {
+        let manual = Self::in_manual(values);
+        if !manual && !self.manual && self.limits.iter().all(|l| *l == Limits::NONE) {
             return self.step_unlimited(t, h, values);
         }
         let ramp = self.read(values);
+        self.sync(t, values);
         let out = self.imc.outputs(t, &self.r, &self.y);
         self.raw.copy_from_slice(out.u);
         self.raw_c.copy_from_slice(out.u_c);
-        let anti_windup = values.boolean(vr::ANTI_WINDUP);
-        let mut binds = self.limit(t, keeps_direction(values));
+        // In manual the internal model and the DOB always see the applied inputs.
+        let anti_windup = manual || values.boolean(vr::ANTI_WINDUP);
+        let mut binds = if manual {
+            true
+        } else {
+            self.limit(t, keeps_direction(values))
+        };
         if ramp {
             let rates = self.imc.rates(t, &self.r, &self.y, &self.dr, &self.dy);
             self.raw_s.copy_from_slice(rates.u);
             self.raw_cs.copy_from_slice(rates.u_c);
-            self.limit_rates(Some(h), keeps_direction(values));
+            if manual {
+                self.apply_manual(t, values, true);
+            } else {
+                self.limit_rates(Some(h), keeps_direction(values));
+            }
             binds |= self
                 .raw_s
                 .iter()
                 .zip(&self.applied_s)
                 .any(|(a, b)| a.to_bits() != b.to_bits());
+        } else if manual {
+            self.apply_manual(t, values, false);
         }
         let (dr, dy): (&[f64], &[f64]) = if ramp {
             (&self.dr, &self.dy)
@@ -589,6 +668,7 @@ impl Model for MimoSpecController {
         for l in &self.limiters {
             l.save(out);
         }
+        out.push(f64::from(u8::from(self.manual)));
     }
 
     fn load_state(&mut self, state: &[f64]) -> Result<(), String> {
@@ -599,9 +679,14 @@ impl Model for MimoSpecController {
         for l in &mut limiters {
             l.load(&mut reader).map_err(|e| e.to_string())?;
         }
+        let manual = reader
+            .finite(1, "operating mode")
+            .map_err(|e| e.to_string())?[0]
+            != 0.0;
         reader.finish().map_err(|e| e.to_string())?;
         self.imc = imc;
         self.limiters = limiters;
+        self.manual = manual;
         Ok(())
     }
 }
