@@ -8,6 +8,7 @@
 //! outputs = ["y1", "y2"]              # plant outputs (the controller's measurements)
 //! lambda = [53.0, 39.0]               # decoupling-*: filter time constant per loop
 //! dob_lambda = [25.0, 25.0]           # optional MIMO DOB (required for mimo-aadc)
+//! sample_period = 0.5                 # optional: a discrete-time controller (exact ZOH)
 //! dob_structure = "improved"          # "full" (default, §6.2-6.3) or "improved" (§6.4.1)
 //! [[model]]                           # G_m elements (or a [model] state space)
 //! output = "y1"
@@ -112,6 +113,8 @@ pub struct MimoController {
     pub limits: crate::limits::MimoLimitsSpec,
     /// The operating point the controller starts at, in steady state.
     pub start: Option<MimoStart>,
+    /// Sample period in s (0: continuous; exact zero-order hold).
+    pub sample_period: f64,
 }
 
 /// A steady operating point of a MIMO controller: plant inputs `u` (one per input) and
@@ -148,6 +151,8 @@ struct MimoControllerToml {
     limits: crate::limits::MimoLimitsSpec,
     #[serde(default)]
     start: Option<MimoStart>,
+    #[serde(default)]
+    sample_period: f64,
 }
 
 fn positive_list(item: &str, values: &[f64]) -> Result<()> {
@@ -293,12 +298,22 @@ impl SpecBody for MimoController {
             prefilter: t.prefilter,
             limits: t.limits,
             start: t.start,
+            sample_period: t.sample_period,
         })
     }
 
     fn check(&self) -> Result<()> {
         let n = self.loops();
         self.limits.check("limits", self.model.inputs.len())?;
+        if !(self.sample_period.is_finite() && self.sample_period >= 0.0) {
+            return Err(SpecError::new(
+                "sample_period",
+                format!(
+                    "{}; expected a finite period ≥ 0 (0: continuous)",
+                    self.sample_period
+                ),
+            ));
+        }
         if let Some(start) = &self.start {
             for (item, values, count) in [
                 ("start.u", &start.u, self.model.inputs.len()),

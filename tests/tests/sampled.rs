@@ -132,3 +132,43 @@ fn the_sampled_loop_converges_to_the_continuous_one_at_first_order() {
         errors[2]
     );
 }
+
+#[test]
+fn the_sampled_mimo_loop_holds_its_inputs_and_converges_to_the_continuous_one() {
+    let s = Scenario::load(&root().join("tests/scenarios/sampled_mimo_short.toml")).unwrap();
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let results = s.run(&fmus).unwrap();
+    let case = |name: &str| results.iter().find(|r| r.name == name).unwrap();
+    // The distance to the continuous loop: Σ over both outputs of |ISE(T) − ISE(0)|.
+    let distance = |name: &str| -> f64 {
+        ["y1", "y2"]
+            .iter()
+            .map(|m| (case(name).metrics[*m].ise - case("continuous").metrics[*m].ise).abs())
+            .sum()
+    };
+    let errors: Vec<f64> = ["t4", "t2", "t1", "t0_5"]
+        .iter()
+        .map(|c| distance(c))
+        .collect();
+    for pair in errors.windows(2) {
+        let ratio = pair[0] / pair[1];
+        assert!(
+            (1.6..2.5).contains(&ratio),
+            "halving the period divides the ISE error by {ratio} ({errors:?})"
+        );
+    }
+    // At T = 4 s (80 communication steps) the plant inputs change only at the sample instants.
+    let trace = &case("t4").trace;
+    let (time, u1) = (trace.time(), trace.column("controller.u1").unwrap());
+    for k in 1..time.len() {
+        let at_sample = (time[k] / 4.0 - (time[k] / 4.0).round()).abs() < 1e-9;
+        if !at_sample {
+            assert_eq!(
+                u1[k],
+                u1[k - 1],
+                "u1 moved between samples at t = {}",
+                time[k]
+            );
+        }
+    }
+}

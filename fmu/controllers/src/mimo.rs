@@ -18,6 +18,7 @@
 use quell_control::limits::{limit_slopes, limit_vector, Limiter, Limits};
 use quell_control::mimo_imc::{MimoApplied, MimoImc};
 use quell_control::persist::{Persist, Reader};
+use quell_control::sampled::SampleClock;
 use quell_fmu::{Model, ModelInfo, Setup, Step, Values, Variable};
 use quell_spec::mimo::{MimoController, MimoKind};
 use quell_spec::Spec;
@@ -42,6 +43,7 @@ mod vr {
     pub const STEADY_START: u32 = 3;
     pub const AUTO: u32 = 4;
     pub const U_MANUAL: u32 = 1200;
+    pub const SAMPLE_PERIOD: u32 = 1300;
     pub const U_START: u32 = 1000;
     pub const Y_START: u32 = 1100;
 }
@@ -223,6 +225,16 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
             format!("Measured {y} at that operating point; its setpoint is expected there too"),
         ));
     }
+    v.push(
+        Variable::real_parameter(
+            "sample_period",
+            vr::SAMPLE_PERIOD,
+            body.sample_period,
+            "Sample period of the discrete-time controller (0: continuous): inputs sampled every period from the start time, plant inputs held in between (exact zero-order hold of the design)",
+        )
+        .unit("s")
+        .min(0.0),
+    );
     v.push(Variable::boolean_parameter(
         "steady_start",
         vr::STEADY_START,
@@ -293,6 +305,12 @@ pub struct MimoSpecController {
     applied_cs: Vec<f64>,
     /// Whether the last communication point was in manual.
     manual: bool,
+    /// The sample clock of a sampled controller (held: plant inputs, errors, estimates).
+    clock: Option<SampleClock>,
+    /// Setpoints and measurements at a sample instant, and the values held there.
+    r_at: Vec<f64>,
+    y_at: Vec<f64>,
+    held: Vec<f64>,
 }
 
 impl MimoSpecController {
@@ -312,6 +330,70 @@ impl MimoSpecController {
             self.imc.rebase(t, &self.r, &self.y, &self.applied);
         }
         self.manual = manual;
+    }
+
+    /// Every sample instant of the step [t, t + h): the inputs there (along their slopes when
+    /// the master ramps them), the plant inputs limited (or manual) and held, the internal
+    /// model and the DOB given the applied inputs, one period propagated exactly.
+    fn step_sampled(&mut self, t: f64, h: f64, values: &Values) -> Result<Step, String> {
+        let ramp = self.read(values);
+        let manual = Self::in_manual(values);
+        let anti_windup = manual || values.boolean(vr::ANTI_WINDUP);
+        let keep = keeps_direction(values);
+        let (m, n) = (self.applied.len(), self.n);
+        while let Some(at) = self.clock.as_ref().and_then(|c| c.next_before(t + h)) {
+            let period = self.clock.as_ref().map_or(h, SampleClock::period);
+            for i in 0..n {
+                let (dr, dy) = if ramp {
+                    (self.dr[i], self.dy[i])
+                } else {
+                    (0.0, 0.0)
+                };
+                self.r_at[i] = self.r[i] + dr * (at - t);
+                self.y_at[i] = self.y[i] + dy * (at - t);
+            }
+            std::mem::swap(&mut self.r, &mut self.r_at);
+            std::mem::swap(&mut self.y, &mut self.y_at);
+            self.sync(at, values);
+            let out = self.imc.outputs(at, &self.r, &self.y);
+            self.raw.copy_from_slice(out.u);
+            self.raw_c.copy_from_slice(out.u_c);
+            self.held[m..m + n].copy_from_slice(out.e);
+            if self.dob {
+                self.held[m + n..].copy_from_slice(out.d_hat);
+            }
+            let binds = if manual {
+                self.apply_manual(at, values, false);
+                true
+            } else {
+                self.limit(at, keep)
+            };
+            let applied = if binds && anti_windup {
+                for j in 0..m {
+                    self.applied_c[j] = self.raw_c[j] + (self.applied[j] - self.raw[j]);
+                }
+                Some(MimoApplied {
+                    u_c: &self.applied_c,
+                    du_c: &[],
+                    u: &self.applied,
+                    du: &[],
+                })
+            } else {
+                None
+            };
+            self.imc
+                .advance(at, period, &self.r, &self.y, &[], &[], applied);
+            for (l, u) in self.limiters.iter_mut().zip(&self.applied) {
+                l.record(at, *u, period);
+            }
+            self.held[..m].copy_from_slice(&self.applied);
+            if let Some(clock) = self.clock.as_mut() {
+                clock.taken(&self.held);
+            }
+            std::mem::swap(&mut self.r, &mut self.r_at);
+            std::mem::swap(&mut self.y, &mut self.y_at);
+        }
+        self.finite()
     }
 
     /// In manual, the applied inputs (each within its limits) and their slopes.
@@ -413,6 +495,9 @@ impl MimoSpecController {
     /// inputs [r; y], outputs u, e and (with a DOB) D̂.
     pub fn continuous(&self) -> Result<quell_control::continuous::Labeled, String> {
         use quell_control::continuous::selection;
+        if self.clock.is_some() {
+            return Err("the controller is sampled (sample_period > 0); the continuous-time reference covers continuous controllers only".into());
+        }
         if self.limits.iter().any(|l| *l != Limits::NONE) {
             return Err("the controller's actuator limits are set; the continuous-time reference covers unlimited loops only".into());
         }
@@ -518,7 +603,7 @@ impl Model for MimoSpecController {
         self.imc.retune(&tuned).map_err(|e| e.to_string())
     }
 
-    fn new(spec: &MimoControllerSpec, values: &Values, _: &Setup) -> Result<Self, String> {
+    fn new(spec: &MimoControllerSpec, values: &Values, setup: &Setup) -> Result<Self, String> {
         let n = spec.body.loops();
         let m = spec.body.model.inputs.len();
         let mut imc = Self::build(spec, values)?;
@@ -542,12 +627,39 @@ impl Model for MimoSpecController {
             applied_s: vec![0.0; m],
             applied_cs: vec![0.0; m],
             manual: false,
+            clock: None,
+            r_at: vec![0.0; n],
+            y_at: vec![0.0; n],
+            held: vec![0.0; 2 * m + n],
         };
+        let period = values.real(vr::SAMPLE_PERIOD);
+        if !(period.is_finite() && period >= 0.0) {
+            return Err(format!(
+                "sample_period = {period}: expected a finite period ≥ 0 (0: continuous)"
+            ));
+        }
+        if period > 0.0 {
+            c.clock = Some(SampleClock::new(period, setup.start, 2 * m + n));
+        }
         c.configure(spec, values)?;
         Ok(c)
     }
 
     fn calculate_outputs(&mut self, t: f64, values: &mut Values) {
+        if let Some(clock) = self.clock.as_ref().filter(|c| !c.due(t)) {
+            let (m, n) = (self.applied.len(), self.n);
+            let held = clock.held();
+            for j in 0..m {
+                values.set_real(vr::OUTPUT + j as u32, held[j]);
+                if self.dob {
+                    values.set_real(vr::ESTIMATE + j as u32, held[m + n + j]);
+                }
+            }
+            for i in 0..n {
+                values.set_real(vr::ERROR + i as u32, held[m + i]);
+            }
+            return;
+        }
         self.read(values);
         self.sync(t, values);
         let out = self.imc.outputs(t, &self.r, &self.y);
@@ -571,6 +683,18 @@ impl Model for MimoSpecController {
     }
 
     fn calculate_output_rates(&mut self, t: f64, values: &mut Values) {
+        if self.clock.is_some() {
+            for j in 0..self.applied.len() as u32 {
+                values.set_rate(vr::OUTPUT + j, 0.0);
+                if self.dob {
+                    values.set_rate(vr::ESTIMATE + j, 0.0);
+                }
+            }
+            for i in 0..self.n as u32 {
+                values.set_rate(vr::ERROR + i, 0.0);
+            }
+            return;
+        }
         self.read(values);
         let out = self.imc.rates(t, &self.r, &self.y, &self.dr, &self.dy);
         self.raw_s.copy_from_slice(out.u);
@@ -597,6 +721,9 @@ impl Model for MimoSpecController {
     }
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<Step, String> {
+        if self.clock.is_some() {
+            return self.step_sampled(t, h, values);
+        }
         let manual = Self::in_manual(values);
         if !manual && !self.manual && self.limits.iter().all(|l| *l == Limits::NONE) {
             return self.step_unlimited(t, h, values);
@@ -669,6 +796,9 @@ impl Model for MimoSpecController {
             l.save(out);
         }
         out.push(f64::from(u8::from(self.manual)));
+        if let Some(clock) = &self.clock {
+            clock.save(out);
+        }
     }
 
     fn load_state(&mut self, state: &[f64]) -> Result<(), String> {
