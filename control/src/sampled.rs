@@ -12,6 +12,10 @@
 
 use crate::persist::{Persist, PersistError, Reader};
 
+/// Most sample instants one communication step may take (a period far below the step is
+/// refused by the step, not worked through for ever).
+pub const MAX_SAMPLES_PER_STEP: f64 = 100_000.0;
+
 /// How the continuous design is discretized.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Discretization {
@@ -67,6 +71,26 @@ impl SampleClock {
     pub fn next_before(&self, end: f64) -> Option<f64> {
         let t = self.instant(self.next);
         (t < end - self.tolerance()).then_some(t)
+    }
+
+    /// The number of instants a step ending at `end` would take.
+    pub fn count_before(&self, end: f64) -> f64 {
+        let last = ((end - self.tolerance() - self.start) / self.period).ceil();
+        (last - self.next as f64).max(0.0)
+    }
+
+    /// An error naming the period when a step to `end` would take more than
+    /// [`MAX_SAMPLES_PER_STEP`] instants.
+    pub fn check_step(&self, end: f64) -> Result<(), String> {
+        let count = self.count_before(end);
+        if count.is_finite() && count <= MAX_SAMPLES_PER_STEP {
+            Ok(())
+        } else {
+            Err(format!(
+                "sample_period = {} asks for {count} samples in this step; at most {MAX_SAMPLES_PER_STEP} are taken per communication step (a longer period or a shorter step)",
+                self.period
+            ))
+        }
     }
 
     /// Records that the next instant was taken with outputs `values`.

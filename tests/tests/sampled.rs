@@ -172,3 +172,22 @@ fn the_sampled_mimo_loop_holds_its_inputs_and_converges_to_the_continuous_one() 
         }
     }
 }
+
+#[test]
+fn a_period_far_below_the_step_is_refused_by_the_step_naming_it() {
+    for file in ["FopdtImcMdob.fmu", "FourTankDirect.fmu"] {
+        let fmu = open(file);
+        let inst = fmu.instantiate("tiny").unwrap();
+        inst.setup_experiment(None, 0.0, None).unwrap();
+        inst.enter_initialization_mode().unwrap();
+        inst.set_real(&[vr(&fmu, "sample_period")], &[1e-12])
+            .unwrap();
+        inst.exit_initialization_mode().unwrap();
+        let err = inst.do_step(0.0, 1.0).unwrap_err();
+        assert!(
+            err.to_string().contains("sample_period = 0.000000000001")
+                || err.to_string().contains("sample_period = 1e-12"),
+            "{file}: {err}"
+        );
+    }
+}

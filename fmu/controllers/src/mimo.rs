@@ -721,7 +721,8 @@ impl Model for MimoSpecController {
     }
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<Step, String> {
-        if self.clock.is_some() {
+        if let Some(clock) = &self.clock {
+            clock.check_step(t + h)?;
             return self.step_sampled(t, h, values);
         }
         let manual = Self::in_manual(values);

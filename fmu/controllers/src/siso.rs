@@ -407,7 +407,8 @@ pub(crate) fn step_siso(
     inputs: (u32, u32),
 ) -> Result<Step, String> {
     let (r, y) = (values.real(inputs.0), values.real(inputs.1));
-    if actuator.clock.is_some() {
+    if let Some(clock) = &actuator.clock {
+        clock.check_step(t + h)?;
         step_sampled(controller, actuator, t, h, values, inputs);
         return if controller.is_finite() {
             Ok(Step::Complete)
