@@ -259,3 +259,35 @@ fn mimo_controllers_switch_from_manual_to_automatic_without_a_bump() {
         assert!(inst.get_real(&u_vrs).unwrap().iter().all(|u| u.is_finite()));
     }
 }
+
+#[test]
+fn the_fopdt_controller_started_at_an_operating_point_stays_there_continuous_and_sampled_zoh_and_tustin(
+) {
+    // The §4.3 default design (K = 12.6): u0 = 0.03 with y0 = 0.5 (not K·u0: the DOB takes
+    // the difference as a disturbance), inputs r = y = y0.
+    for (period, tustin) in [(0.0, false), (0.05, false), (0.05, true)] {
+        let fmu = open("FopdtImcMdob.fmu");
+        let inst = fmu.instantiate("start").unwrap();
+        inst.setup_experiment(None, 0.0, None).unwrap();
+        inst.enter_initialization_mode().unwrap();
+        let names = ["u_start", "y_start", "sample_period", "r", "y"];
+        let vrs: Vec<u32> = names.iter().map(|n| vr(&fmu, n)).collect();
+        inst.set_real(&vrs, &[0.03, 0.5, period, 0.5, 0.5]).unwrap();
+        inst.set_boolean(
+            &[vr(&fmu, "steady_start"), vr(&fmu, "tustin")],
+            &[true, tustin],
+        )
+        .unwrap();
+        inst.exit_initialization_mode().unwrap();
+        let mut t = 0.0;
+        for k in 0..2000 {
+            let u = inst.get_real(&[vr(&fmu, "u")]).unwrap()[0];
+            assert!(
+                (u - 0.03).abs() <= 1e-9,
+                "period {period}, Tustin {tustin}: u = {u} at step {k}"
+            );
+            inst.do_step(t, 0.01).unwrap();
+            t += 0.01;
+        }
+    }
+}

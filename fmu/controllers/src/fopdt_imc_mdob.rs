@@ -47,7 +47,15 @@ pub mod vr {
     pub const SAMPLE_PERIOD: u32 = 19;
     /// Tustin instead of the exact zero-order hold (Boolean).
     pub const TUSTIN: u32 = 4;
+    /// Plant input at the steady start (Real).
+    pub const U_START: u32 = 20;
+    /// Measurement at the steady start (Real).
+    pub const Y_START: u32 = 21;
+    /// Steady-start switch (Boolean).
+    pub const STEADY_START: u32 = 5;
 }
+
+const START: (u32, u32, u32) = (vr::U_START, vr::Y_START, vr::STEADY_START);
 
 fn actuator() -> crate::siso::Actuator {
     crate::siso::Actuator {
@@ -159,6 +167,7 @@ impl Model for FopdtImcMdob {
         .into_iter()
         .chain(actuator().variables(&quell_control::limits::Limits::NONE, true))
         .chain(crate::siso::sampling_variables(0.0, false, (vr::SAMPLE_PERIOD, vr::TUSTIN)))
+        .chain(crate::siso::start_variables(None, START))
         .collect()
     }
 
@@ -173,6 +182,7 @@ impl Model for FopdtImcMdob {
             (vr::SAMPLE_PERIOD, vr::TUSTIN),
             setup,
         )?;
+        crate::siso::apply_start(controller.controller(), values, START)?;
         Ok(Self {
             controller,
             actuator,
