@@ -170,8 +170,6 @@ pub struct SisoMaadc {
     imc_offset: usize,
     /// c's steady state per unit constant input: the direction [`SisoMaadc::rebase`] moves it.
     imc_direction: Vec<f64>,
-    /// The discretization of a sampled controller (None: continuous).
-    sampled: Option<Discretization>,
 }
 
 /// Where c's states start in `network` and the direction [`SisoMaadc::rebase`] moves them:
@@ -210,7 +208,6 @@ impl SisoMaadc {
             system: HeldSystem::new(network, 2, line),
             imc_offset,
             imc_direction,
-            sampled: None,
         })
     }
 
@@ -309,11 +306,8 @@ impl SisoMaadc {
         if !usable || !target.is_finite() {
             return false;
         }
-        let now = if self.sampled.is_some() {
-            self.sample_outputs(t, r, y).u
-        } else {
-            self.outputs(t, r, y).u
-        };
+        // The held outputs, or the Tustin realization's when the controller is so discretized.
+        let now = self.sample_outputs(t, r, y).u;
         let step = (target - now) / sensitivity;
         self.system
             .shift_state(self.imc_offset, &self.imc_direction, step);
@@ -344,7 +338,6 @@ impl SisoMaadc {
                 });
             }
         }
-        self.sampled = Some(method);
         Ok(())
     }
 

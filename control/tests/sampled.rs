@@ -57,6 +57,16 @@ fn run(method: Discretization, n: usize) -> Vec<f64> {
         .collect()
 }
 
+/// Asserts the controller's u_k equal the recursion's to 10⁻¹².
+fn assert_same(got: &[f64], want: &[f64]) {
+    for (k, (g, w)) in got.iter().zip(want).enumerate() {
+        assert!(
+            (g - w).abs() <= 1e-12 * (1.0 + w.abs()),
+            "k = {k}: {g} vs {w}"
+        );
+    }
+}
+
 #[test]
 fn exact_zero_order_hold_matches_the_closed_form_recursion() {
     // States m (internal model) and x (c = T/(Kλ) + (1 − T/λ)/(K(λ s + 1))): over a period
@@ -75,15 +85,7 @@ fn exact_zero_order_hold_matches_the_closed_form_recursion() {
         x = f + c * a + (x - f - c) * b;
         m = K * v + mm * a;
     }
-    let got = run(Discretization::Zoh, n);
-    for k in 0..n {
-        assert!(
-            (got[k] - u[k]).abs() <= 1e-12 * (1.0 + u[k].abs()),
-            "k = {k}: {} vs {}",
-            got[k],
-            u[k]
-        );
-    }
+    assert_same(&run(Discretization::Zoh, n), &u);
 }
 
 #[test]
@@ -103,15 +105,7 @@ fn tustin_matches_the_bilinear_recursions() {
         u[k] = (n1 * e + n0 * e_prev - K * d0 * u_prev) / (K * d1);
         (e_prev, u_prev, ym_prev, v_prev) = (e, u[k], ym, v);
     }
-    let got = run(Discretization::Tustin, n);
-    for k in 0..n {
-        assert!(
-            (got[k] - u[k]).abs() <= 1e-12 * (1.0 + u[k].abs()),
-            "k = {k}: {} vs {}",
-            got[k],
-            u[k]
-        );
-    }
+    assert_same(&run(Discretization::Tustin, n), &u);
 }
 
 #[test]

@@ -545,18 +545,14 @@ mod tests {
         (t, u, y)
     }
 
+    fn fit_as(structure: Structure, t: &[f64], u: &[f64], y: &[f64]) -> Fit {
+        fit(t, u, y, FitOptions { structure }).unwrap()
+    }
+
     #[test]
     fn clean_fopdt_data_gives_back_its_parameters() {
         let (t, u, y) = record(Lags::First(7.3), -2.5, 1.37, 0.1, 600);
-        let fit = fit(
-            &t,
-            &u,
-            &y,
-            FitOptions {
-                structure: Structure::Fopdt,
-            },
-        )
-        .unwrap();
+        let fit = fit_as(Structure::Fopdt, &t, &u, &y);
         for (got, want) in [
             (fit.gain(), -2.5),
             (fit.time_constants()[0], 7.3),
@@ -571,15 +567,7 @@ mod tests {
     #[test]
     fn clean_sopdt_data_gives_back_its_parameters() {
         let (t, u, y) = record(Lags::Second(1.2, 6.0), 0.8, 2.2, 0.05, 1200);
-        let fit = fit(
-            &t,
-            &u,
-            &y,
-            FitOptions {
-                structure: Structure::Sopdt,
-            },
-        )
-        .unwrap();
+        let fit = fit_as(Structure::Sopdt, &t, &u, &y);
         let taus = fit.time_constants();
         for (got, want) in [
             (fit.gain(), 0.8),
@@ -602,15 +590,7 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             *v += 0.02 * 3f64.sqrt() * (2.0 * ((state >> 11) as f64 / (1u64 << 53) as f64) - 1.0);
         }
-        let fit = fit(
-            &t,
-            &u,
-            &y,
-            FitOptions {
-                structure: Structure::Fopdt,
-            },
-        )
-        .unwrap();
+        let fit = fit_as(Structure::Fopdt, &t, &u, &y);
         for (p, want) in fit.parameters.iter().zip([1.5, 4.0, 0.8, 3.0]) {
             assert!(p.half_width > 0.0 && p.half_width < 0.1 * want);
             assert!(

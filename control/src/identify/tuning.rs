@@ -163,9 +163,15 @@ pub fn margins(l: &dyn Fn(f64) -> Complex64, lo: f64, hi: f64) -> LoopMargins {
     }
 }
 
-/// The frequency range analysed for a plant of time scale `scale` (s) and a controller of
-/// time constant `tau`: six decades around the faster of the two.
-pub fn analysis_range(scale: f64, tau: f64) -> (f64, f64) {
+/// The frequency range analysed for `design` on `plant`: six decades around the faster of
+/// the plant's time scale and the design's fastest filter time constant in the loop.
+pub fn analysis_range(design: &SisoMaadcDesign, plant: &TransferFunction) -> (f64, f64) {
+    let tau = design.lambda.min(if design.dob {
+        design.q_tau
+    } else {
+        f64::INFINITY
+    });
+    let scale = time_scale(plant);
     (1e-3 / scale.max(tau), 1e3 / tau.min(scale))
 }
 
@@ -175,13 +181,7 @@ pub fn loop_margins(
     plant: &TransferFunction,
 ) -> Result<LoopMargins, DesignError> {
     let feedback = Feedback::new(design)?;
-    let tau = design.lambda.min(if design.dob {
-        design.q_tau
-    } else {
-        f64::INFINITY
-    });
-    let scale = time_scale(plant);
-    let (lo, hi) = analysis_range(scale, tau);
+    let (lo, hi) = analysis_range(design, plant);
     let l = |w: f64| {
         let s = Complex64::new(0.0, w);
         feedback.eval(s) * plant.eval(s)

@@ -68,6 +68,15 @@ impl Modes {
         (values.real(self.refs.1), values.slope(self.refs.1))
     }
 
+    /// The plant input asked for: u_manual in manual, else the controller's own `u`.
+    pub fn wanted(&self, values: &Values, u: f64) -> f64 {
+        if self.manual(values) {
+            values.real(self.refs.1)
+        } else {
+            u
+        }
+    }
+
     /// A retune switched the DOB: the next output continues the last one.
     pub fn structure_changed(&mut self) {
         self.rebase = true;

@@ -233,7 +233,6 @@ pub(crate) fn siso_outputs(
         }
     }
     let (r, y) = (values.real(inputs.0), values.real(inputs.1));
-    let manual = actuator.modes.manual(values);
     let limits = actuator.current(values);
     actuator.modes.sync(controller, t, r, y, values);
     let mut out = if actuator.clock.is_some() {
@@ -241,11 +240,7 @@ pub(crate) fn siso_outputs(
     } else {
         controller.outputs(t, r, y)
     };
-    let wanted = if manual {
-        actuator.modes.manual_input(values).0
-    } else {
-        out.u
-    };
+    let wanted = actuator.modes.wanted(values, out.u);
     out.u = actuator.limiter.value(&limits, t, wanted);
     out
 }
@@ -274,11 +269,7 @@ fn step_sampled(
         let (rk, yk) = (r + dr * (at - t), y + dy * (at - t));
         actuator.modes.sync(controller, at, rk, yk, values);
         let out = controller.sample_outputs(at, rk, yk);
-        let wanted = if manual {
-            actuator.modes.manual_input(values).0
-        } else {
-            out.u
-        };
+        let wanted = actuator.modes.wanted(values, out.u);
         let period = actuator.clock.as_ref().map_or(h, SampleClock::period);
         let u = actuator.limiter.value(&limits, at, wanted);
         let raw = quell_control::siso::Applied {
@@ -407,22 +398,16 @@ pub(crate) fn step_siso(
     inputs: (u32, u32),
 ) -> Result<Step, String> {
     let (r, y) = (values.real(inputs.0), values.real(inputs.1));
+    let manual = actuator.modes.manual(values);
+    let (u_manual, manual_slope) = actuator.modes.manual_input(values);
     if let Some(clock) = &actuator.clock {
         clock.check_step(t + h)?;
         step_sampled(controller, actuator, t, h, values, inputs);
-        return if controller.is_finite() {
-            Ok(Step::Complete)
-        } else {
-            Err(format!(
-                "the controller state became non-finite (r = {r}, y = {y})"
-            ))
-        };
+        return finite(controller, r, y, manual.then_some(u_manual));
     }
     let (dr, dy) = (values.slope(inputs.0), values.slope(inputs.1));
     let ramp = values.interpolating();
     let limits = actuator.current(values);
-    let manual = actuator.modes.manual(values);
-    let (u_manual, manual_slope) = actuator.modes.manual_input(values);
     actuator.modes.sync(controller, t, r, y, values);
     let raw = controller.unlimited(t, r, y, dr, dy, ramp);
     let (wanted, wanted_slope) = if manual {
@@ -440,18 +425,19 @@ pub(crate) fn step_siso(
     let applied = raw.limited_to((u, slope), anti_windup);
     controller.advance(t, h, r, y, dr, dy, applied);
     actuator.limiter.record(t, u, h);
+    finite(controller, r, y, manual.then_some(u_manual))
+}
+
+/// The step's outcome: complete, or an error naming the inputs when a state became
+/// non-finite.
+fn finite(controller: &SisoMaadc, r: f64, y: f64, u_manual: Option<f64>) -> Result<Step, String> {
     if controller.is_finite() {
-        Ok(Step::Complete)
-    } else {
-        Err(format!(
-            "the controller state became non-finite (r = {r}, y = {y}{})",
-            if manual {
-                format!(", u_manual = {u_manual}")
-            } else {
-                String::new()
-            }
-        ))
+        return Ok(Step::Complete);
     }
+    let manual = u_manual.map_or_else(String::new, |u| format!(", u_manual = {u}"));
+    Err(format!(
+        "the controller state became non-finite (r = {r}, y = {y}{manual})"
+    ))
 }
 
 impl SisoSpecController {

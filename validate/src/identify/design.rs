@@ -18,7 +18,7 @@
 
 use num_complex::Complex64;
 use quell_control::identify::tuning::{
-    analysis_range, loop_margins, time_scale, tune_for_ms, Feedback, LoopMargins,
+    analysis_range, loop_margins, lowest_ms, time_scale, tune_for_ms, Feedback, LoopMargins, Tuned,
 };
 use quell_control::identify::Fit;
 use quell_control::siso::SisoMaadcDesign;
@@ -92,12 +92,7 @@ pub fn robustness(
     corners: &[TransferFunction],
 ) -> Result<(f64, f64), String> {
     let feedback = Feedback::new(design).map_err(|e| e.to_string())?;
-    let tau = design.lambda.min(if design.dob {
-        design.q_tau
-    } else {
-        f64::INFINITY
-    });
-    let (lo, hi) = analysis_range(time_scale(nominal), tau);
+    let (lo, hi) = analysis_range(design, nominal);
     let one = Complex64::new(1.0, 0.0);
     let mut worst = 0.0f64;
     for w in quell_control::analysis::log_grid(lo, hi, 200) {
@@ -125,7 +120,7 @@ pub fn design(fit: &Fit, source: &str, options: &Options) -> Result<Designed, St
     let plant = fit.transfer_function();
     let (mut design, _) = tune_for_ms(&base, &plant, options.ms).map_err(|e| match e {
         quell_control::DesignError::Parameter { name: "ms", .. } => {
-            let (tau, lowest) = quell_control::identify::tuning::lowest_ms(&base, &plant);
+            let (tau, lowest) = lowest_ms(&base, &plant);
             format!(
                 "--ms {}: the lowest Ms this {} design reaches on the fitted model is {lowest:.4} (time constant {tau:.4}); ask for a larger --ms, or another --kind",
                 options.ms, options.kind
@@ -133,14 +128,13 @@ pub fn design(fit: &Fit, source: &str, options: &Options) -> Result<Designed, St
         }
         other => other.to_string(),
     })?;
-    let tuned = quell_control::identify::tuning::Tuned::of(&base);
-    let mut rule = match tuned {
-        quell_control::identify::tuning::Tuned::Lambda => format!("λ: the smallest with Ms ≤ {} on the fitted model, at least T₁/(10 n)", options.ms),
-        quell_control::identify::tuning::Tuned::QTau => format!(
+    let mut rule = match Tuned::of(&base) {
+        Tuned::Lambda => format!("λ: the smallest with Ms ≤ {} on the fitted model, at least T₁/(10 n)", options.ms),
+        Tuned::QTau => format!(
             "q_tau: the smallest with Ms ≤ {} on the fitted model (the MAADC closes its loop through the DOB), at least T₁/(10 q_order); λ = max(θ, q_tau, T₁/10)",
             options.ms
         ),
-        quell_control::identify::tuning::Tuned::Both => format!("λ = q_tau: the smallest with Ms ≤ {} on the fitted model, at least T₁/(10 q_order)", options.ms),
+        Tuned::Both => format!("λ = q_tau: the smallest with Ms ≤ {} on the fitted model, at least T₁/(10 q_order)", options.ms),
     };
     if let Some(l) = options.lambda {
         design.lambda = l;
@@ -161,16 +155,6 @@ pub fn design(fit: &Fit, source: &str, options: &Options) -> Result<Designed, St
         robust_margin,
         spec,
     })
-}
-
-/// One parameter as "value ± half-width".
-pub fn with_interval(fit: &Fit, name: &str) -> String {
-    fit.parameters
-        .iter()
-        .find(|p| p.name == name)
-        .map_or_else(String::new, |p| {
-            format!("{} ± {:.3e}", p.value, p.half_width)
-        })
 }
 
 fn list(values: &[f64]) -> String {
