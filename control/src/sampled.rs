@@ -66,6 +66,17 @@ impl SampleClock {
         self.instant(self.next) <= t + self.tolerance()
     }
 
+    /// The time a sample due at communication point `t` is taken at: the clock's own instant
+    /// (within the tolerance of `t`), so that the outputs computed at `t` are those the step
+    /// from `t` holds; `t` when none is due.
+    pub fn sample_time(&self, t: f64) -> f64 {
+        if self.due(t) {
+            self.instant(self.next)
+        } else {
+            t
+        }
+    }
+
     /// The next instant before `end` (less the tolerance), if any: take it with
     /// [`SampleClock::taken`].
     pub fn next_before(&self, end: f64) -> Option<f64> {

@@ -12,6 +12,10 @@
 //! upper = [0.9, 2.0]
 //! ```
 //!
+//! The maadc kind (nonlinear IMC + DOB) also takes `[limits]` (`u_min`, `u_max`, `anti_windup`;
+//! `rate_max` with a sample period), `[start]` (`u`, `y`: a steady start at that operating
+//! point) and `[sampling]` (`period`; the method is the exact zero-order hold).
+//!
 //! With `model = "expression"` an `[expression]` table gives the model as text: `states`,
 //! `inputs`, `outputs`, `parameters = [["name", value], …]`, `f` (one per state), `g` (per
 //! input, one per state), `h` (one per output) and `initial`. A plant spec names its model
@@ -76,9 +80,13 @@ pub struct NonlinearController {
     pub region: RegionSpec,
     /// Build even if the zero dynamics are unstable at the operating point.
     pub allow_unstable_zero_dynamics: bool,
-    /// Plant-input range of the maadc kind (no rate limit: the input is computed inside the
-    /// controller's ODE).
+    /// Plant-input range of the maadc kind (a rate limit only when sampled: in continuous
+    /// time the input is computed inside the controller's ODE, which has no rate state).
     pub limits: crate::limits::LimitsSpec,
+    /// maadc: the steady operating point the controller starts at.
+    pub start: Option<crate::siso::SteadyStart>,
+    /// maadc: sample period (0: continuous); zero-order hold only.
+    pub sampling: crate::sampling::SamplingSpec,
 }
 
 #[derive(Deserialize)]
@@ -105,6 +113,10 @@ struct NonlinearControllerToml {
     allow_unstable_zero_dynamics: bool,
     #[serde(default)]
     limits: crate::limits::LimitsSpec,
+    #[serde(default)]
+    start: Option<crate::siso::SteadyStart>,
+    #[serde(default)]
+    sampling: crate::sampling::SamplingSpec,
 }
 
 impl NonlinearController {
@@ -165,6 +177,8 @@ impl SpecBody for NonlinearController {
             region: t.region,
             allow_unstable_zero_dynamics: t.allow_unstable_zero_dynamics,
             limits: t.limits,
+            start: t.start,
+            sampling: t.sampling,
         })
     }
 
@@ -185,17 +199,38 @@ impl SpecBody for NonlinearController {
         }
         self.limits.check("limits")?;
         let limited = self.limits.u_min.is_some() || self.limits.u_max.is_some();
-        if self.limits.rate_max.is_some() {
+        self.sampling.check("sampling")?;
+        let sampled = self.sampling.period > 0.0;
+        if self.limits.rate_max.is_some() && !sampled {
             return Err(SpecError::new(
                 "limits.rate_max",
-                "not supported by the nonlinear controllers: their plant input is computed inside the controller's ODE, which has no rate state; give u_min and u_max",
+                "needs [sampling] period > 0 for a nonlinear controller: in continuous time its plant input is computed inside the controller's ODE, which has no rate state (sampled, each sample moves at most rate_max·period)",
             ));
         }
-        if (limited || !self.limits.anti_windup) && self.kind != NonlinearKind::Maadc {
+        if self.sampling.method == crate::sampling::Method::Tustin {
             return Err(SpecError::new(
-                "limits",
-                "applies to kind maadc only (the other kinds estimate, they do not drive the plant)",
+                "sampling.method",
+                "tustin is a transform of linear controllers; a nonlinear controller is sampled by integrating its ODE over each period with the held inputs (method = \"zoh\")",
             ));
+        }
+        if self.kind != NonlinearKind::Maadc {
+            let drives = [
+                (
+                    "limits",
+                    limited || !self.limits.anti_windup || self.limits.rate_max.is_some(),
+                ),
+                ("start", self.start.is_some()),
+                ("sampling", sampled),
+            ];
+            if let Some((item, _)) = drives.iter().find(|(_, given)| *given) {
+                return Err(SpecError::new(
+                    *item,
+                    "applies to kind maadc only (the other kinds estimate, they do not drive the plant)",
+                ));
+            }
+        }
+        if let Some(start) = self.start {
+            start.check()?;
         }
         match (self.kind, self.lambda) {
             (NonlinearKind::Maadc, Some(l)) if l.is_finite() && l > 0.0 => {}

@@ -134,6 +134,21 @@ pub struct SteadyStart {
     pub y: f64,
 }
 
+impl SteadyStart {
+    /// Checks that both values are finite (items `start.u`, `start.y`).
+    pub fn check(&self) -> Result<()> {
+        for (item, value) in [("start.u", self.u), ("start.y", self.y)] {
+            if !value.is_finite() {
+                return Err(SpecError::new(
+                    item,
+                    format!("{value}; expected a finite value"),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 #[derive(Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SisoControllerToml {
@@ -210,14 +225,7 @@ impl SpecBody for SisoController {
         self.limits.check("limits")?;
         self.sampling.check("sampling")?;
         if let Some(start) = self.start {
-            for (item, value) in [("start.u", start.u), ("start.y", start.y)] {
-                if !value.is_finite() {
-                    return Err(SpecError::new(
-                        item,
-                        format!("{value}; expected a finite value"),
-                    ));
-                }
-            }
+            start.check()?;
         }
         positive("tuning.lambda", self.tuning.lambda)?;
         positive("tuning.q_tau", self.tuning.q_tau)?;

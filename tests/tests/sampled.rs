@@ -191,3 +191,53 @@ fn a_period_far_below_the_step_is_refused_by_the_step_naming_it() {
         );
     }
 }
+
+#[test]
+fn the_sampled_nonlinear_maadc_converges_to_the_continuous_loop_and_keeps_its_rate_limit() {
+    let s = Scenario::load(&root().join("tests/scenarios/sampled_cstr_short.toml")).unwrap();
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let results = s.run(&fmus).unwrap();
+    let case = |name: &str| results.iter().find(|r| r.name == name).unwrap();
+    let continuous = case("continuous").metrics["loop"].iae;
+    let errors: Vec<f64> = ["t0_08", "t0_04", "t0_02", "t0_01"]
+        .iter()
+        .map(|c| (case(c).metrics["loop"].iae - continuous).abs())
+        .collect();
+    println!("continuous IAE {continuous}, errors {errors:?}");
+    for pair in errors.windows(2) {
+        let ratio = pair[0] / pair[1];
+        assert!(
+            (1.6..2.5).contains(&ratio),
+            "halving the period divides the IAE error by {ratio} ({errors:?})"
+        );
+    }
+    // Held between the samples, and each sample moves u by at most rate_max·T = 0.02.
+    for (name, bound) in [("t0_04", f64::INFINITY), ("rate", 0.02)] {
+        let trace = &case(name).trace;
+        let (time, u) = (trace.time(), trace.column("controller.u").unwrap());
+        let mut largest = 0.0f64;
+        for k in 1..time.len() {
+            let at_sample = (time[k] / 0.04 - (time[k] / 0.04).round()).abs() < 1e-6;
+            if at_sample {
+                largest = largest.max((u[k] - u[k - 1]).abs());
+            } else {
+                assert_eq!(
+                    u[k],
+                    u[k - 1],
+                    "{name}: u moved between samples at t = {}",
+                    time[k]
+                );
+            }
+        }
+        assert!(
+            largest <= bound * (1.0 + 1e-12),
+            "{name}: a sample moved u by {largest}"
+        );
+        if bound.is_finite() {
+            assert!(
+                largest > 0.99 * bound,
+                "{name}: the rate limit never bound ({largest})"
+            );
+        }
+    }
+}

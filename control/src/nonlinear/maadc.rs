@@ -31,6 +31,21 @@
 //! follows the model's realized output, so that filter and model stay consistent (the
 //! inverse matches the r-th derivative only, and would otherwise keep any offset the
 //! saturation made); relative degree 1, the CSTR's, is supported.
+//!
+//! **Manual, sampled, bumpless** ([`Drive`]). In manual the applied input comes from outside:
+//! the internal model sees it plus the estimate and the u filter sees it, as with
+//! anti-windup, while the IMC filter runs on. [`NonlinearMaadc::rebase`] then moves the IMC
+//! filter once so that the controller's plant input is a given value (the bumpless switch to
+//! automatic, or across a DOB switch): shifting every state of the chain by δ changes the
+//! filtered error's r-th derivative by −δ/λ^r, so one shift meets the inverse's target
+//! exactly, for any r. A sampled controller integrates the same ODE over each period with the
+//! setpoint and measurement held at their sampled values and the plant input, u_c and D̂ held
+//! at the values computed at the sample instant (the exact zero-order-hold discretization of
+//! the continuous controller: as the period goes to 0 it is the continuous one).
+//!
+//! **DOB switch.** With the DOB off its observer and filters are frozen (they do not run);
+//! switched on, it starts at rest on the measurement of that instant (D̂ = 0, so the plant
+//! input does not jump) and estimates from there.
 
 use super::integrate::{IntegrationError, Integrator, Tolerance};
 use super::lie::{lie_f, lie_g_lie_f};
@@ -69,6 +84,33 @@ pub struct NonlinearOutputs {
     pub y_model: f64,
 }
 
+/// What drives the internal model and the DOB's input filter over a step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Drive {
+    /// The controller's own plant input (automatic, continuous).
+    Own,
+    /// Manual: the applied plant input starts at `u` and rises at `du` (clamped to the
+    /// limits); the internal model and the DOB track it.
+    Applied {
+        /// Applied input at the start of the step.
+        u: f64,
+        /// Its slope.
+        du: f64,
+    },
+    /// Sampled: the values computed at the sample instant, held over the period.
+    Held {
+        /// The applied (limited, or manual) plant input.
+        u: f64,
+        /// The IMC output there.
+        u_c: f64,
+        /// The estimate there.
+        d_hat: f64,
+        /// In manual: the internal model and the DOB track the applied input whatever the
+        /// anti-windup switch says.
+        tracking: bool,
+    },
+}
+
 /// A running nonlinear IMC or MAADC for model `M`.
 #[derive(Debug, Clone)]
 pub struct NonlinearMaadc<M> {
@@ -79,6 +121,8 @@ pub struct NonlinearMaadc<M> {
     /// [z_c (n), IMC filter (r), z_o (n), y filter (r), u filter (r)].
     state: Vec<f64>,
     started: bool,
+    /// Whether the observer runs (false with the DOB off: frozen until switched on).
+    observer_live: bool,
     suggestion: f64,
     rtol: f64,
     atol: f64,
@@ -117,63 +161,74 @@ fn chain_derivative(input: f64, chain: &[f64], t: f64, out: &mut [f64]) {
     }
 }
 
+/// Newton's method on `residual(x) = 0` (as many equations as unknowns) from `x0`, with a
+/// finite-difference Jacobian; None if it does not converge.
+fn newton(residual: impl Fn(&[f64]) -> Vec<f64>, x0: Vec<f64>) -> Option<Vec<f64>> {
+    let dim = x0.len();
+    let norm = |r: &[f64]| r.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let mut x = x0;
+    for _ in 0..50 {
+        let r0 = residual(&x);
+        let size = norm(&r0);
+        if !size.is_finite() {
+            return None;
+        }
+        if size < 1e-13 {
+            return Some(x);
+        }
+        let mut jac = nalgebra::DMatrix::<f64>::zeros(dim, dim);
+        for c in 0..dim {
+            let mut xp = x.clone();
+            let step = 1e-7 * (1.0 + x[c].abs());
+            xp[c] += step;
+            let r1 = residual(&xp);
+            for row in 0..dim {
+                jac[(row, c)] = (r1[row] - r0[row]) / step;
+            }
+        }
+        let rhs = nalgebra::DVector::from_iterator(dim, r0.iter().map(|x| -x));
+        let delta = jac.lu().solve(&rhs)?;
+        for k in 0..dim {
+            x[k] += delta[k];
+        }
+    }
+    (norm(&residual(&x)) < 1e-9).then_some(x)
+}
+
 /// The equilibrium of a SISO model whose output is `y`, by Newton's method on
-/// (f(z) + g(z) v = 0, h(z) = y) from `z0` (finite-difference Jacobian); None if it does not
-/// converge.
+/// (f(z) + g(z) v = 0, h(z) = y) from `z0`; None if it does not converge.
 pub fn equilibrium_with_output<M: ControlAffine>(
     model: &M,
     z0: &[f64],
     y: f64,
 ) -> Option<Vec<f64>> {
     let n = z0.len();
-    let residual = |z: &[f64], v: f64| -> Vec<f64> {
-        let mut r = model.derivative(z, &[v]);
-        r.push(model.h(z)[0] - y);
-        r.to_vec()
-    };
-    let mut z = z0.to_vec();
     // Start v at the input that best holds z0 in least squares.
-    let g = model.g(&z, 0);
-    let f = model.f(&z);
+    let g = model.g(z0, 0);
+    let f = model.f(z0);
     let gg: f64 = g.iter().map(|x| x * x).sum();
-    let mut v = if gg > 0.0 {
+    let v = if gg > 0.0 {
         -g.iter().zip(&f).map(|(a, b)| a * b).sum::<f64>() / gg
     } else {
         0.0
     };
-    for _ in 0..50 {
-        let r0 = residual(&z, v);
-        let norm: f64 = r0.iter().map(|x| x * x).sum::<f64>().sqrt();
-        if !norm.is_finite() {
-            return None;
-        }
-        if norm < 1e-13 {
-            return Some(z);
-        }
-        let mut jac = nalgebra::DMatrix::<f64>::zeros(n + 1, n + 1);
-        for c in 0..=n {
-            let mut zp = z.clone();
-            let mut vp = v;
-            let step = 1e-7 * (1.0 + if c < n { z[c].abs() } else { v.abs() });
-            if c < n {
-                zp[c] += step;
-            } else {
-                vp += step;
-            }
-            let r1 = residual(&zp, vp);
-            for row in 0..=n {
-                jac[(row, c)] = (r1[row] - r0[row]) / step;
-            }
-        }
-        let rhs = nalgebra::DVector::from_iterator(n + 1, r0.iter().map(|x| -x));
-        let delta = jac.lu().solve(&rhs)?;
-        for k in 0..n {
-            z[k] += delta[k];
-        }
-        v += delta[n];
-    }
-    let r = residual(&z, v);
-    (r.iter().map(|x| x * x).sum::<f64>().sqrt() < 1e-9).then_some(z)
+    let mut start = z0.to_vec();
+    start.push(v);
+    let residual = |x: &[f64]| -> Vec<f64> {
+        let mut r = model.derivative(&x[..n], &[x[n]]).to_vec();
+        r.push(model.h(&x[..n])[0] - y);
+        r
+    };
+    newton(residual, start).map(|mut x| {
+        x.truncate(n);
+        x
+    })
+}
+
+/// The equilibrium of a SISO model under the constant input `u` (f(z) + g(z) u = 0), by
+/// Newton's method from `z0`; None if it does not converge.
+pub fn equilibrium_with_input<M: ControlAffine>(model: &M, z0: &[f64], u: f64) -> Option<Vec<f64>> {
+    newton(|z| model.derivative(z, &[u]).to_vec(), z0.to_vec())
 }
 
 impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
@@ -226,6 +281,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
             design,
             state,
             started: false,
+            observer_live: design.dob,
             suggestion: 0.0,
             rtol: tol.rtol,
             atol: tol.atol,
@@ -270,7 +326,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         let e = setpoint - y + y_model;
         let ef = derivative_of_chain(e, &s[n..n + r], self.design.lambda);
         let u_c = self.inverse(zc, ef);
-        let d_hat = if self.design.dob {
+        let d_hat = if self.design.dob && self.observer_live {
             let zo = &s[n + r..2 * n + r];
             let yd = derivative_of_chain(y, &s[2 * n + r..2 * n + 2 * r], self.design.tau);
             self.inverse(zo, yd) - s[2 * n + 3 * r - 1]
@@ -285,23 +341,36 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         }
     }
 
-    fn field(&self, s: &[f64], setpoint: f64, y: f64, ds: &mut [f64]) {
+    /// The ODE's right-hand side at `s` for `setpoint` and `y`, `tau` into the step of `drive`.
+    fn field(&self, s: &[f64], setpoint: f64, y: f64, tau: f64, drive: Drive, ds: &mut [f64]) {
         let (n, r) = self.parts();
         let out = self.signals(s, setpoint, y);
+        let (applied, u_c, d_hat, tracking) = match drive {
+            Drive::Own => (out.u, out.u_c, out.d_hat, false),
+            Drive::Applied { u, du } => (self.clamp(u + du * tau), out.u_c, out.d_hat, true),
+            Drive::Held {
+                u,
+                u_c,
+                d_hat,
+                tracking,
+            } => (u, u_c, d_hat, tracking),
+        };
         // The internal model sees the applied input plus the estimate (u_c when unlimited or
         // for the naive clamp).
-        let raw = out.u_c - out.d_hat;
-        let model_input = if out.u == raw || !self.design.anti_windup {
-            out.u_c
+        let raw = u_c - d_hat;
+        let follows = self.design.anti_windup || tracking;
+        let limited = applied != raw;
+        let model_input = if !limited || !follows {
+            u_c
         } else {
-            out.u + out.d_hat
+            applied + d_hat
         };
-        let filtered_input = if self.design.anti_windup { out.u } else { raw };
+        let filtered_input = if follows { applied } else { raw };
         let dz = self.model.derivative(&s[..n], &[model_input]);
         ds[..n].copy_from_slice(&dz);
         let e = setpoint - y + out.y_model;
         chain_derivative(e, &s[n..n + r], self.design.lambda, &mut ds[n..n + r]);
-        if self.design.anti_windup && out.u != raw {
+        if follows && limited && !tracking && r == 1 {
             // Conditioning: while the input is limited the IMC filter follows the model's
             // realized output, so that filter and model stay consistent and the inverse
             // resumes without an offset (the inverse matches derivatives only).
@@ -309,13 +378,13 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
             ds[n] =
                 lie_f(&self.model, zc, 0, 1) + lie_g_lie_f(&self.model, zc, 0, 0, 0) * model_input;
         }
+        if !self.observer_live {
+            ds[n + r..].fill(0.0);
+            return;
+        }
         let zo = &s[n + r..2 * n + r];
-        let v_hat = if self.design.dob {
-            let yd = derivative_of_chain(y, &s[2 * n + r..2 * n + 2 * r], self.design.tau);
-            self.inverse(zo, yd)
-        } else {
-            0.0
-        };
+        let yd = derivative_of_chain(y, &s[2 * n + r..2 * n + 2 * r], self.design.tau);
+        let v_hat = self.inverse(zo, yd);
         let dzo = self.model.derivative(zo, &[v_hat]);
         ds[n + r..2 * n + r].copy_from_slice(&dzo);
         chain_derivative(
@@ -332,34 +401,111 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         );
     }
 
+    /// Starts the observer at rest on `y`: z_o at the model's equilibrium with output y
+    /// (from its current state), the y filter at y and the u filter at the observer's v̂,
+    /// so that D̂ = 0.
+    fn start_observer(&mut self, y: f64) {
+        let (n, r) = self.parts();
+        if let Some(z) = equilibrium_with_output(&self.model, &self.state[n + r..2 * n + r], y) {
+            self.state[n + r..2 * n + r].copy_from_slice(&z);
+        }
+        for k in 0..r {
+            self.state[2 * n + r + k] = y;
+        }
+        let zo = self.state[n + r..2 * n + r].to_vec();
+        let v_hat = self.inverse(&zo, 0.0);
+        for k in 0..r {
+            self.state[2 * n + 2 * r + k] = v_hat;
+        }
+        self.observer_live = true;
+    }
+
     fn start(&mut self, setpoint: f64, y: f64) {
         if self.started {
             return;
         }
         let (n, r) = self.parts();
-        if self.design.dob {
-            if let Some(z) = equilibrium_with_output(&self.model, &self.state[n + r..2 * n + r], y)
-            {
-                self.state[n + r..2 * n + r].copy_from_slice(&z);
-            }
-        }
         let y_model = self.model.h(&self.state[..n])[0];
         for k in 0..r {
             self.state[n + k] = y_model;
-            self.state[2 * n + r + k] = y;
         }
-        // The u filter at rest on v̂, so that D̂(0) = v̂ − Q u = 0.
-        let v_hat = if self.design.dob {
-            let zo = self.state[n + r..2 * n + r].to_vec();
-            self.inverse(&zo, 0.0)
+        if self.design.dob {
+            self.start_observer(y);
         } else {
-            self.signals(&self.state, setpoint, y).u
-        };
-        for k in 0..r {
-            self.state[2 * n + 2 * r + k] = v_hat;
+            for k in 0..r {
+                self.state[2 * n + r + k] = y;
+                self.state[2 * n + 2 * r + k] = self.signals(&self.state, setpoint, y).u;
+            }
         }
-        let _ = setpoint;
         self.started = true;
+    }
+
+    /// Starts every state at the steady state of plant input `u` and measurement `y` with
+    /// the setpoint at `y`, so that a loop started there stays there. With the DOB both model
+    /// copies start at the model's equilibrium with output y and the DOB at the estimate
+    /// D̂ = v − u, v the model's steady input there (the mismatch seen as an input
+    /// disturbance); without it the internal model starts at its equilibrium under u. False,
+    /// changing nothing, when that equilibrium is not found.
+    pub fn settle(&mut self, u: f64, y: f64) -> bool {
+        let (n, r) = self.parts();
+        let Some(z) = (if self.design.dob {
+            equilibrium_with_output(&self.model, &self.state[..n], y)
+        } else {
+            equilibrium_with_input(&self.model, &self.state[..n], u)
+        }) else {
+            return false;
+        };
+        let mut state = self.state.clone();
+        state[..n].copy_from_slice(&z);
+        let y_model = self.model.h(&z)[0];
+        state[n + r..2 * n + r].copy_from_slice(&z);
+        for k in 0..r {
+            state[n + k] = y_model;
+            state[2 * n + r + k] = y;
+            state[2 * n + 2 * r + k] = u;
+        }
+        if !state.iter().all(|v| v.is_finite()) {
+            return false;
+        }
+        self.state = state;
+        self.started = true;
+        self.observer_live = self.design.dob;
+        true
+    }
+
+    /// Switches the DOB on or off while running. Off, its observer freezes; on, it starts
+    /// at rest on the next measurement (the next [`NonlinearMaadc::rebase`] or step).
+    pub fn set_dob(&mut self, on: bool) {
+        self.design.dob = on;
+        if !on {
+            self.observer_live = false;
+        }
+    }
+
+    /// Moves the IMC filter once so that the plant input at `setpoint` and `y` is `target`
+    /// (within the limits), starting a DOB that was switched on at rest first: the bumpless
+    /// transfer to automatic or across a DOB switch. False, changing nothing, when the
+    /// inverse is undefined there.
+    pub fn rebase(&mut self, setpoint: f64, y: f64, target: f64) -> bool {
+        self.start(setpoint, y);
+        if self.design.dob && !self.observer_live {
+            self.start_observer(y);
+        }
+        let (n, r) = self.parts();
+        let out = self.signals(&self.state, setpoint, y);
+        let zc = &self.state[..n];
+        let wanted = lie_f(&self.model, zc, 0, r)
+            + lie_g_lie_f(&self.model, zc, 0, 0, r - 1) * (target + out.d_hat);
+        let e = setpoint - y + out.y_model;
+        let now = derivative_of_chain(e, &self.state[n..n + r], self.design.lambda);
+        let shift = (now - wanted) * self.design.lambda.powi(r as i32);
+        if !shift.is_finite() {
+            return false;
+        }
+        for k in 0..r {
+            self.state[n + k] += shift;
+        }
+        true
     }
 
     /// The controller's signals at the current state for setpoint `setpoint` and measurement
@@ -381,7 +527,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         let mut c = self.clone();
         c.start(setpoint, y);
         let mut ds = vec![0.0; c.state.len()];
-        c.field(&c.state.clone(), setpoint, y, &mut ds);
+        c.field(&c.state.clone(), setpoint, y, 0.0, Drive::Own, &mut ds);
         let scale = c
             .state
             .iter()
@@ -421,7 +567,26 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         dy: f64,
         budget: usize,
     ) -> Result<(), IntegrationError> {
+        self.advance_with(h, setpoint, y, dr, dy, Drive::Own, budget)
+    }
+
+    /// [`NonlinearMaadc::advance`] with the internal model and the DOB's input filter driven
+    /// by `drive`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn advance_with(
+        &mut self,
+        h: f64,
+        setpoint: f64,
+        y: f64,
+        dr: f64,
+        dy: f64,
+        drive: Drive,
+        budget: usize,
+    ) -> Result<(), IntegrationError> {
         self.start(setpoint, y);
+        if self.design.dob && !self.observer_live {
+            self.start_observer(y);
+        }
         let tol = Tolerance {
             rtol: self.rtol,
             atol: self.atol,
@@ -430,7 +595,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         let mut state = std::mem::take(&mut self.state);
         let mut integrator = std::mem::take(&mut self.integrator);
         let result = integrator.advance(
-            |tau, s, ds| self.field(s, setpoint + dr * tau, y + dy * tau, ds),
+            |tau, s, ds| self.field(s, setpoint + dr * tau, y + dy * tau, tau, drive, ds),
             &mut state,
             h,
             self.suggestion,
@@ -466,12 +631,14 @@ impl<M: ControlAffine + Clone> Persist for NonlinearMaadc<M> {
     fn save(&self, out: &mut Vec<f64>) {
         out.extend_from_slice(&self.state);
         push_flag(out, self.started);
+        push_flag(out, self.observer_live);
         out.push(self.suggestion);
     }
 
     fn load(&mut self, input: &mut Reader) -> Result<(), PersistError> {
         let state = input.finite(self.state.len(), "controller state")?.to_vec();
         let started = input.flag("started")?;
+        let observer_live = input.flag("observer running")?;
         let suggestion = input.number("integrator step")?;
         if suggestion < 0.0 {
             return Err(PersistError(format!(
@@ -480,6 +647,7 @@ impl<M: ControlAffine + Clone> Persist for NonlinearMaadc<M> {
         }
         self.state = state;
         self.started = started;
+        self.observer_live = observer_live;
         self.suggestion = suggestion;
         Ok(())
     }
@@ -512,7 +680,7 @@ impl<M: ControlAffine + Clone> crate::ode_loop::Block for NonlinearMaadc<M> {
         y.copy_from_slice(&[o.u, o.d_hat, o.u_c, o.y_model]);
     }
     fn derivative(&self, x: &[f64], u: &[f64], dx: &mut [f64]) {
-        self.field(x, u[0], u[1], dx);
+        self.field(x, u[0], u[1], 0.0, Drive::Own, dx);
     }
     fn feedthrough(&self, output: usize, _input: usize) -> bool {
         output != 3

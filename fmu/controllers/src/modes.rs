@@ -1,4 +1,4 @@
-//! Operating modes of the SISO controller FMUs: automatic or manual (Boolean input `auto`,
+//! Operating modes of the SISO controller FMUs (linear and nonlinear): automatic or manual (Boolean input `auto`,
 //! Real input `u_manual`), and bumpless transfer between them and across a DOB switch.
 //!
 //! In manual the FMU outputs u_manual (within the actuator limits) and the controller tracks
@@ -15,6 +15,20 @@
 
 use quell_control::siso::SisoMaadc;
 use quell_fmu::{Kind, Values, Variable};
+
+/// A controller whose plant input can be re-initialized to a given value: the bumpless
+/// transfer.
+pub(crate) trait Rebase {
+    /// Re-initializes the controller so that its plant input at `t` for setpoint `r` and
+    /// measurement `y` is `u` (where it can; see the controller's own `rebase`).
+    fn rebase_to(&mut self, t: f64, r: f64, y: f64, u: f64);
+}
+
+impl Rebase for SisoMaadc {
+    fn rebase_to(&mut self, t: f64, r: f64, y: f64, u: f64) {
+        self.rebase(t, r, y, u);
+    }
+}
 
 /// The mode inputs and what the last communication point was in.
 #[derive(Debug, Clone, Copy)]
@@ -85,11 +99,11 @@ impl Modes {
     /// Brings the controller in line with the mode at `t` (`r`, `y` its inputs): on the first
     /// point in automatic after manual or after a DOB switch, c is re-initialized so that the
     /// plant input is the output before it.
-    pub fn sync(&mut self, controller: &mut SisoMaadc, t: f64, r: f64, y: f64, values: &Values) {
+    pub fn sync(&mut self, controller: &mut impl Rebase, t: f64, r: f64, y: f64, values: &Values) {
         if self.manual(values) {
             self.manual = true;
         } else if self.manual || self.rebase {
-            controller.rebase(t, r, y, values.real(self.refs.2));
+            controller.rebase_to(t, r, y, values.real(self.refs.2));
             self.manual = false;
             self.rebase = false;
         }

@@ -15,15 +15,27 @@
 //! runaway dynamics) returns fmi2Discard with the reason and the FMU unchanged. A measured
 //! state or an internal model state leaving the spec's operating region (where the relative
 //! degree and the inverse were checked) is reported once, with fmi2Warning.
+//!
+//! **The maadc kind on a real loop.** `auto`/`u_manual` (manual: the plant input is u_manual
+//! within the limits and the internal model and the DOB track it), `dob_enabled` tunable while
+//! running, both switches bumpless ([`NonlinearMaadc::rebase`] once at the switch);
+//! `steady_start` with `u_start`, `y_start` ([`NonlinearMaadc::settle`]); `sample_period`: at
+//! t₀ + kT the FMU samples r and y, computes and holds its outputs, and integrates its ODE over
+//! the period with everything held (the exact zero-order hold; a communication step takes
+//! every instant inside it, as the linear controllers do); `rate_max` applies to a sampled
+//! controller (each sample moves at most rate_max·T).
 
+use crate::modes::{Modes, Rebase};
+use quell_control::limits::{Limiter, Limits};
 use quell_control::nonlinear::builtin::Builtin;
 use quell_control::nonlinear::chen::ChenObserver;
 use quell_control::nonlinear::dob::{ObserverDob, StateDob};
 use quell_control::nonlinear::integrate::{IntegrationError, Tolerance};
 use quell_control::nonlinear::lie::Region;
-use quell_control::nonlinear::maadc::{NonlinearMaadc, NonlinearMaadcDesign};
+use quell_control::nonlinear::maadc::{Drive, NonlinearMaadc, NonlinearMaadcDesign};
 use quell_control::nonlinear::ControlAffine;
 use quell_control::persist::{push_flag, Persist, PersistError, Reader};
+use quell_control::sampled::SampleClock;
 use quell_fmu::{Model, ModelInfo, Setup, Step, Values, Variable};
 use quell_spec::nonlinear::{NonlinearController, NonlinearKind};
 use quell_spec::Spec;
@@ -54,8 +66,15 @@ mod vr {
     pub const RTOL: u32 = 603;
     pub const U_MIN: u32 = 604;
     pub const U_MAX: u32 = 605;
+    pub const RATE_MAX: u32 = 606;
+    pub const U_START: u32 = 607;
+    pub const Y_START: u32 = 608;
+    pub const U_MANUAL: u32 = 609;
+    pub const SAMPLE_PERIOD: u32 = 610;
     pub const DOB_ENABLED: u32 = 0;
     pub const ANTI_WINDUP: u32 = 2;
+    pub const STEADY_START: u32 = 3;
+    pub const AUTO: u32 = 4;
     pub const PARAMETER: u32 = 1000;
     pub const INITIAL: u32 = 2000;
     /// Integer: internal integrator steps of the last doStep.
@@ -175,7 +194,7 @@ fn initial_state_variables(
 fn maadc_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Variable> {
     let (u, y) = (model.inputs()[0].clone(), model.outputs()[0].clone());
     let r = format!("r_{y}");
-    let deps = [r.as_str(), y.as_str()];
+    let deps = [r.as_str(), y.as_str(), Modes::INPUTS[0], Modes::INPUTS[1]];
     let mut v = vec![
         Variable::integer_local(
             "internal_steps",
@@ -187,7 +206,7 @@ fn maadc_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Varia
         Variable::real_output(
             u.clone(),
             vr::INPUT,
-            format!("Plant input {u} = u_c - d_hat"),
+            format!("Plant input {u} = u_c - d_hat (u_manual in manual)"),
         )
         .depends_on(&deps),
         Variable::real_output(
@@ -214,8 +233,9 @@ fn maadc_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Varia
             "dob_enabled",
             vr::DOB_ENABLED,
             true,
-            "Use the DOB (false = nonlinear IMC alone)",
-        ),
+            "Use the DOB (false = nonlinear IMC alone); switching it while running is bumpless (switched on, the DOB starts at rest)",
+        )
+        .tunable(),
         Variable::real_parameter(
             "rtol",
             vr::RTOL,
@@ -241,7 +261,24 @@ fn maadc_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Varia
             spec.body.limits.anti_windup,
             "The internal model and the DOB see the applied (limited) input; false: the naive clamp after the controller",
         ),
+        Variable::real_parameter(
+            "rate_max",
+            vr::RATE_MAX,
+            spec.body.limits.limits().rate_max,
+            "Largest rate of change of the plant input, per second (with sample_period > 0)",
+        )
+        .min(f64::MIN_POSITIVE),
+        Variable::real_parameter(
+            "sample_period",
+            vr::SAMPLE_PERIOD,
+            spec.body.sampling.period,
+            "Sample period (0: continuous): r and y sampled every period from the start time, the outputs held, the controller's ODE integrated over the period with them held",
+        )
+        .unit("s")
+        .min(0.0),
     ];
+    v.extend(modes().variables(|v| v));
+    v.extend(crate::siso::start_variables(spec.body.start, START));
     v.extend(parameter_variables(model, "Model: "));
     v.extend(initial_state_variables(
         spec,
@@ -308,9 +345,142 @@ enum Runtime {
     /// [Chen2004].
     Chen(ChenObserver<Builtin>),
     /// §8.2: the observer DOB.
-    Observer(ObserverDob<Builtin>),
-    /// §9: nonlinear IMC or MAADC.
-    Maadc(NonlinearMaadc<Builtin>),
+    Observer(Box<ObserverDob<Builtin>>),
+    /// §9: nonlinear IMC or MAADC, with its actuator, modes and sample clock.
+    Maadc(Box<MaadcRuntime>),
+}
+
+const START: (u32, u32, u32) = (vr::U_START, vr::Y_START, vr::STEADY_START);
+
+fn modes() -> Modes {
+    Modes::new(vr::AUTO, vr::U_MANUAL, vr::INPUT)
+}
+
+/// The nonlinear IMC / MAADC and what surrounds it in the FMU.
+#[derive(Debug, Clone)]
+struct MaadcRuntime {
+    controller: NonlinearMaadc<Builtin>,
+    /// The limits in force (the rate limit only when sampled).
+    limits: Limits,
+    limiter: Limiter,
+    modes: Modes,
+    /// Held outputs [u, d_hat, u_c, y_model] of a sampled controller.
+    clock: Option<SampleClock>,
+}
+
+impl Rebase for NonlinearMaadc<Builtin> {
+    fn rebase_to(&mut self, _t: f64, r: f64, y: f64, u: f64) {
+        self.rebase(r, y, u);
+    }
+}
+
+impl Persist for MaadcRuntime {
+    fn save(&self, out: &mut Vec<f64>) {
+        self.controller.save(out);
+        self.limiter.save(out);
+        self.modes.save(out);
+        if let Some(clock) = &self.clock {
+            clock.save(out);
+        }
+    }
+
+    fn load(&mut self, input: &mut Reader) -> Result<(), PersistError> {
+        self.controller.load(input)?;
+        self.limiter.load(input)?;
+        self.modes.load(input)?;
+        if let Some(clock) = self.clock.as_mut() {
+            clock.load(input)?;
+        }
+        Ok(())
+    }
+}
+
+impl MaadcRuntime {
+    /// The outputs at `t`: held between samples, else computed (after the mode's bumpless
+    /// re-initialization), the plant input as applied.
+    fn outputs(&mut self, t: f64, values: &Values) -> [f64; 4] {
+        if let Some(clock) = self.clock.as_ref().filter(|c| !c.due(t)) {
+            let h = clock.held();
+            return [h[0], h[1], h[2], h[3]];
+        }
+        let t = self.clock.as_ref().map_or(t, |c| c.sample_time(t));
+        let (r, y) = (values.real(vr::SETPOINT), values.real(vr::OUTPUT));
+        self.modes.sync(&mut self.controller, t, r, y, values);
+        let o = self.controller.outputs(r, y);
+        let u = self
+            .limiter
+            .value(&self.limits, t, self.modes.wanted(values, o.u));
+        [u, o.d_hat, o.u_c, o.y_model]
+    }
+
+    /// A continuous step: in manual the internal model and the DOB track u_manual.
+    fn step(
+        &mut self,
+        t: f64,
+        h: f64,
+        values: &Values,
+        budget: usize,
+    ) -> Result<(), IntegrationError> {
+        let (r, dr) = (values.real(vr::SETPOINT), values.slope(vr::SETPOINT));
+        let (y, dy) = (values.real(vr::OUTPUT), values.slope(vr::OUTPUT));
+        self.modes.sync(&mut self.controller, t, r, y, values);
+        let (drive, applied) = if self.modes.manual(values) {
+            let (wanted, slope) = self.modes.manual_input(values);
+            let u = self.limiter.value(&self.limits, t, wanted);
+            let du = if u == wanted && values.interpolating() {
+                slope
+            } else {
+                0.0
+            };
+            (Drive::Applied { u, du }, u)
+        } else {
+            (Drive::Own, values.real(vr::INPUT))
+        };
+        self.controller
+            .advance_with(h, r, y, dr, dy, drive, budget)?;
+        self.limiter.record(t, applied, h);
+        Ok(())
+    }
+
+    /// Every sample instant of the step [t, t + h): r and y there (along their slopes when
+    /// the master ramps them), the outputs computed, limited and held, one period integrated.
+    fn step_sampled(
+        &mut self,
+        t: f64,
+        h: f64,
+        values: &Values,
+        budget: usize,
+    ) -> Result<(), IntegrationError> {
+        let (r, y) = (values.real(vr::SETPOINT), values.real(vr::OUTPUT));
+        let (dr, dy) = if values.interpolating() {
+            (values.slope(vr::SETPOINT), values.slope(vr::OUTPUT))
+        } else {
+            (0.0, 0.0)
+        };
+        let tracking = self.modes.manual(values);
+        while let Some(at) = self.clock.as_ref().and_then(|c| c.next_before(t + h)) {
+            let period = self.clock.as_ref().map_or(h, SampleClock::period);
+            let (rk, yk) = (r + dr * (at - t), y + dy * (at - t));
+            self.modes.sync(&mut self.controller, at, rk, yk, values);
+            let o = self.controller.outputs(rk, yk);
+            let u = self
+                .limiter
+                .value(&self.limits, at, self.modes.wanted(values, o.u));
+            let drive = Drive::Held {
+                u,
+                u_c: o.u_c,
+                d_hat: o.d_hat,
+                tracking,
+            };
+            self.controller
+                .advance_with(period, rk, yk, 0.0, 0.0, drive, budget)?;
+            self.limiter.record(at, u, period);
+            if let Some(clock) = self.clock.as_mut() {
+                clock.taken(&[u, o.d_hat, o.u_c, o.y_model]);
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Persist for Runtime {
@@ -428,7 +598,7 @@ impl NonlinearSpecController {
 
     fn time_scale(&self) -> f64 {
         match &self.state.runtime {
-            Runtime::Maadc(m) => m.time_scale(),
+            Runtime::Maadc(m) => m.controller.time_scale(),
             Runtime::Observer(o) => o.time_scale(),
             _ => f64::INFINITY,
         }
@@ -535,7 +705,7 @@ impl Model for NonlinearSpecController {
                 )
                 .map_err(|e| e.to_string())?,
             ),
-            NonlinearKind::DobObserver => Runtime::Observer(
+            NonlinearKind::DobObserver => Runtime::Observer(Box::new(
                 ObserverDob::new(
                     model.clone(),
                     r[0],
@@ -544,30 +714,65 @@ impl Model for NonlinearSpecController {
                     tol,
                 )
                 .map_err(|e| e.to_string())?,
-            ),
+            )),
             NonlinearKind::Maadc => {
+                let limits = Limits {
+                    u_min: values.real(vr::U_MIN),
+                    u_max: values.real(vr::U_MAX),
+                    rate_max: values.real(vr::RATE_MAX),
+                };
+                if let Some(why) = limits.problem() {
+                    return Err(format!("actuator limits: {why}"));
+                }
+                let period = values.real(vr::SAMPLE_PERIOD);
+                if !(period.is_finite() && period >= 0.0) {
+                    return Err(format!(
+                        "sample_period = {period}: expected a finite period ≥ 0 (0: continuous)"
+                    ));
+                }
+                let rate_limited = limits.rate_max != Limits::NONE.rate_max;
+                if rate_limited && period == 0.0 {
+                    return Err(format!(
+                        "rate_max = {}: a rate limit needs sample_period > 0 (in continuous time the plant input is computed inside the controller's ODE, which has no rate state)",
+                        limits.rate_max
+                    ));
+                }
+                if rate_limited && r[0] != 1 {
+                    return Err(format!(
+                        "rate_max = {}: with relative degree {} (the anti-windup conditioning of the IMC filter is implemented for relative degree 1)",
+                        limits.rate_max, r[0]
+                    ));
+                }
+                let magnitude = Limits {
+                    rate_max: Limits::NONE.rate_max,
+                    ..limits
+                };
                 let design = NonlinearMaadcDesign {
                     relative_degree: r[0],
                     lambda: values.real(vr::LAMBDA),
                     tau: values.real(vr::TAU),
                     dob: values.boolean(vr::DOB_ENABLED),
-                    limits: {
-                        let l = quell_control::limits::Limits {
-                            u_min: values.real(vr::U_MIN),
-                            u_max: values.real(vr::U_MAX),
-                            rate_max: f64::MAX,
-                        };
-                        if let Some(why) = l.problem() {
-                            return Err(format!("actuator limits: {why}"));
-                        }
-                        (l != quell_control::limits::Limits::NONE).then_some((l.u_min, l.u_max))
-                    },
+                    limits: (magnitude != Limits::NONE).then_some((limits.u_min, limits.u_max)),
                     anti_windup: values.boolean(vr::ANTI_WINDUP),
                 };
-                Runtime::Maadc(
+                let mut controller =
                     NonlinearMaadc::new(model.clone(), design, &initial(vr::INITIAL), tol)
-                        .map_err(|e| e.to_string())?,
-                )
+                        .map_err(|e| e.to_string())?;
+                if values.boolean(vr::STEADY_START) {
+                    let (u, y) = (values.real(vr::U_START), values.real(vr::Y_START));
+                    if !(u.is_finite() && y.is_finite() && controller.settle(u, y)) {
+                        return Err(format!(
+                            "steady_start: no steady state of the model at u_start = {u}, y_start = {y} (Newton's method on the model's equilibrium did not converge)"
+                        ));
+                    }
+                }
+                Runtime::Maadc(Box::new(MaadcRuntime {
+                    controller,
+                    limits,
+                    limiter: Limiter::default(),
+                    modes: modes(),
+                    clock: (period > 0.0).then(|| SampleClock::new(period, setup.start, 4)),
+                }))
             }
         };
         Ok(Self {
@@ -610,13 +815,16 @@ impl Model for NonlinearSpecController {
                     values.set_real(vr::STATE + k as u32, *z);
                 }
             }
-            Runtime::Maadc(c) => {
-                values.set_integer(vr::INTERNAL_STEPS, count(c.stats().internal_steps));
-                let o = c.outputs(values.real(vr::SETPOINT), values.real(vr::OUTPUT));
-                values.set_real(vr::INPUT, o.u);
-                values.set_real(vr::ESTIMATE, o.d_hat);
-                values.set_real(vr::U_C, o.u_c);
-                values.set_real(vr::Y_MODEL, o.y_model);
+            Runtime::Maadc(m) => {
+                values.set_integer(
+                    vr::INTERNAL_STEPS,
+                    count(m.controller.stats().internal_steps),
+                );
+                let [u, d_hat, u_c, y_model] = m.outputs(t, values);
+                values.set_real(vr::INPUT, u);
+                values.set_real(vr::ESTIMATE, d_hat);
+                values.set_real(vr::U_C, u_c);
+                values.set_real(vr::Y_MODEL, y_model);
             }
         }
     }
@@ -639,14 +847,29 @@ impl Model for NonlinearSpecController {
             Runtime::Observer(o) => {
                 values.set_rate(vr::ESTIMATE, o.estimate_rate(y[0], u[0], dy[0], du[0]))
             }
-            Runtime::Maadc(c) => {
-                let o = c.rates(
+            Runtime::Maadc(m) if m.clock.is_some() => {
+                for v in [vr::INPUT, vr::ESTIMATE, vr::U_C, vr::Y_MODEL] {
+                    values.set_rate(v, 0.0);
+                }
+            }
+            Runtime::Maadc(m) => {
+                let o = m.controller.rates(
                     values.real(vr::SETPOINT),
                     values.real(vr::OUTPUT),
                     values.slope(vr::SETPOINT),
                     values.slope(vr::OUTPUT),
                 );
-                values.set_rate(vr::INPUT, o.u);
+                let u_rate = if m.modes.manual(values) {
+                    let (wanted, slope) = m.modes.manual_input(values);
+                    if values.real(vr::INPUT) == wanted {
+                        slope
+                    } else {
+                        0.0
+                    }
+                } else {
+                    o.u
+                };
+                values.set_rate(vr::INPUT, u_rate);
                 values.set_rate(vr::ESTIMATE, o.d_hat);
                 values.set_rate(vr::U_C, o.u_c);
                 values.set_rate(vr::Y_MODEL, o.y_model);
@@ -656,7 +879,8 @@ impl Model for NonlinearSpecController {
 
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<Step, String> {
         let scale = self.time_scale();
-        let budget = if scale.is_finite() {
+        let sampled = matches!(&self.state.runtime, Runtime::Maadc(m) if m.clock.is_some());
+        let allowed = if scale.is_finite() && !sampled {
             match budget(h, scale, self.rtol) {
                 Some(b) => b,
                 None => {
@@ -697,17 +921,38 @@ impl Model for NonlinearSpecController {
                 x.clone()
             }
             Runtime::Observer(o) => {
-                if let Err(e) = o.advance(h, y[0], u[0], dy[0], du[0], budget) {
+                if let Err(e) = o.advance(h, y[0], u[0], dy[0], du[0], allowed) {
                     return integration(e, t, h);
                 }
                 Small::from_slice(o.state_estimate())
             }
-            Runtime::Maadc(c) => {
-                let (r, dr) = (values.real(vr::SETPOINT), values.slope(vr::SETPOINT));
-                if let Err(e) = c.advance(h, r, y[0], dr, dy[0], budget) {
+            Runtime::Maadc(m) => {
+                let result = match &m.clock {
+                    Some(clock) => {
+                        clock.check_step(t + h)?;
+                        let period = clock.period();
+                        let Some(allowed) = budget(period, scale, self.rtol) else {
+                            return Ok(Step::Discard(format!(
+                                "a sample period of {period} s is more than {MAX_BUDGET} internal steps at the model's fastest time scale {scale} s and rtol = {}; use a shorter sample period",
+                                self.rtol
+                            )));
+                        };
+                        // A step over several samples is taken on a copy, so that a failure
+                        // leaves the FMU unchanged.
+                        if clock.count_before(t + h) > 1.0 {
+                            let mut copy = m.clone();
+                            copy.step_sampled(t, h, values, allowed)
+                                .map(|()| **m = *copy)
+                        } else {
+                            m.step_sampled(t, h, values, allowed)
+                        }
+                    }
+                    None => m.step(t, h, values, allowed),
+                };
+                if let Err(e) = result {
                     return integration(e, t, h);
                 }
-                Small::from_slice(c.model_state())
+                Small::from_slice(m.controller.model_state())
             }
         };
         // The message is formatted only when the state leaves the region, not every step
@@ -726,6 +971,17 @@ impl Model for NonlinearSpecController {
         }
     }
 
+    fn tune(&mut self, _: &NonlinearControllerSpec, values: &Values) -> Result<(), String> {
+        if let Runtime::Maadc(m) = &mut self.state.runtime {
+            let on = values.boolean(vr::DOB_ENABLED);
+            if on != m.controller.design().dob {
+                m.controller.set_dob(on);
+                m.modes.structure_changed();
+            }
+        }
+        Ok(())
+    }
+
     quell_fmu::persist_via!(state);
 }
 
@@ -735,13 +991,14 @@ impl NonlinearSpecController {
     pub fn ode_block(&self) -> Result<quell_control::ode_loop::Labeled, String> {
         use quell_control::ode_loop::Labeled;
         match &self.state.runtime {
-            Runtime::Maadc(c) => Ok(Labeled {
-                block: Box::new(c.clone()),
+            Runtime::Maadc(m) if m.clock.is_some() => Err("the controller is sampled (sample_period > 0); the continuous-time reference covers continuous controllers only".into()),
+            Runtime::Maadc(m) => Ok(Labeled {
+                block: Box::new(m.controller.clone()),
                 inputs: vec![vr::SETPOINT, vr::OUTPUT],
                 outputs: vec![vr::INPUT, vr::ESTIMATE, vr::U_C, vr::Y_MODEL],
             }),
             Runtime::Observer(o) => Ok(Labeled {
-                block: Box::new(o.clone()),
+                block: Box::new((**o).clone()),
                 inputs: vec![vr::OUTPUT, vr::INPUT],
                 outputs: std::iter::once(vr::ESTIMATE)
                     .chain((0..self.states as u32).map(|k| vr::STATE + k))

@@ -232,6 +232,7 @@ pub(crate) fn siso_outputs(
             };
         }
     }
+    let t = actuator.clock.as_ref().map_or(t, |c| c.sample_time(t));
     let (r, y) = (values.real(inputs.0), values.real(inputs.1));
     let limits = actuator.current(values);
     actuator.modes.sync(controller, t, r, y, values);
