@@ -136,6 +136,9 @@ pub struct MimoImc {
     n: usize,
     groups: Vec<Source>,
     dob: bool,
+    /// Whether the plant inputs are u_c − D̂ (true) or u_c, the DOB switched off while its
+    /// observer keeps running on the applied inputs.
+    subtract: bool,
     max_substep: f64,
     /// Work buffers: [r; y] and their slopes, outputs and rates at t, zeros.
     w: Vec<f64>,
@@ -436,6 +439,7 @@ impl MimoImc {
             n,
             groups: list.into_iter().map(|(s, _)| s).collect(),
             dob: c_q.is_some(),
+            subtract: true,
             max_substep: f64::INFINITY,
             w: vec![0.0; 2 * n],
             ws: vec![0.0; 2 * n],
@@ -452,10 +456,15 @@ impl MimoImc {
         })
     }
 
-    fn view<'a>(z: &'a [f64], n: usize, dob: bool, zeros: &'a [f64]) -> MimoOutputs<'a> {
+    fn view<'a>(
+        z: &'a [f64],
+        n: usize,
+        (dob, subtract): (bool, bool),
+        zeros: &'a [f64],
+    ) -> MimoOutputs<'a> {
         let block = |k: usize| &z[k * n..(k + 1) * n];
         MimoOutputs {
-            u: block(OUT_U),
+            u: block(if subtract { OUT_U } else { OUT_UC }),
             e: block(OUT_E),
             u_c: block(OUT_UC),
             d_hat: if dob { block(OUT_DHAT) } else { zeros },
@@ -470,6 +479,19 @@ impl MimoImc {
     /// Whether the controller has a DOB.
     pub fn has_dob(&self) -> bool {
         self.dob
+    }
+
+    /// Switches the DOB's estimate into the plant inputs (u = u_c − D̂) or out of them
+    /// (u = u_c); the observer keeps running on the plant inputs either way, so switching it
+    /// back on finds a current estimate. The outputs jump by D̂ unless the caller re-initializes
+    /// C ([`MimoImc::rebase`]) at the switch.
+    pub fn set_dob_subtracted(&mut self, on: bool) {
+        self.subtract = on || !self.dob;
+    }
+
+    /// Whether the plant inputs are u_c − D̂.
+    pub fn dob_subtracted(&self) -> bool {
+        self.subtract
     }
 
     /// Takes over the matrices of `tuned`, a controller built the same way with other filter
@@ -507,7 +529,7 @@ impl MimoImc {
     pub fn outputs(&mut self, t: f64, r: &[f64], y: &[f64]) -> MimoOutputs<'_> {
         self.load_inputs(r, y, &[], &[]);
         self.z.copy_from_slice(self.system.outputs(t, &self.w));
-        Self::view(&self.z, self.n, self.dob, &self.zeros)
+        Self::view(&self.z, self.n, (self.dob, self.subtract), &self.zeros)
     }
 
     /// Time derivatives of the outputs at `t` with `r` and `y` rising at `dr` and `dy`.
@@ -525,7 +547,7 @@ impl MimoImc {
         } else {
             self.zd.fill(0.0);
         }
-        Self::view(&self.zd, self.n, self.dob, &self.zeros)
+        Self::view(&self.zd, self.n, (self.dob, self.subtract), &self.zeros)
     }
 
     /// Advances from `t` to `t + h` with `r` and `y` starting at their values and rising at
@@ -566,6 +588,14 @@ impl MimoImc {
                 self.zd
                     .copy_from_slice(self.system.output_rates(tk, &self.w, &self.ws));
             }
+            if applied.is_none() && !self.subtract {
+                // The DOB is off: the plant inputs (and what the observer sees) are u_c.
+                for i in 0..n {
+                    self.fix[i] = 0.0;
+                    self.fix[n + i] = self.z[OUT_UC * n + i] - self.z[OUT_U * n + i];
+                }
+                corrected = true;
+            }
             if step == 0 {
                 if let Some(a) = &applied {
                     let same = |x: &[f64], y: &[f64]| {
@@ -600,6 +630,9 @@ impl MimoImc {
                 let slopes: &[f64] = match (&applied, source) {
                     (Some(a), Source::ControllerOutput) if step == 0 => a.du_c,
                     (Some(a), Source::PlantInput) if step == 0 => a.du,
+                    (None, Source::PlantInput) if ramp && !self.subtract => {
+                        &self.zd[OUT_UC * n..(OUT_UC + 1) * n]
+                    }
                     _ if ramp => &self.zd[block.clone()],
                     _ => &[],
                 };
@@ -619,7 +652,8 @@ impl MimoImc {
     }
 
     /// The controller in continuous time, from its current state: inputs [r; y], outputs the
-    /// network's blocks [u; e; u_c; v; D̂; ŷ] of n each (those the design has); the dead
+    /// network's blocks [u; e; u_c; v; D̂; ŷ] of n each (those the design has; with the DOB
+    /// switched off the plant inputs are the block u_c, and the observer sees it); the dead
     /// times carry their signals exactly, without substeps, as the unlimited controller
     /// records them.
     pub fn continuous(&self) -> Result<crate::continuous::LtiBlock, DesignError> {
@@ -631,7 +665,8 @@ impl MimoImc {
             .map(|g| {
                 let k = match g {
                     Source::ControllerOutput => OUT_UC,
-                    Source::PlantInput => OUT_U,
+                    Source::PlantInput if self.subtract => OUT_U,
+                    Source::PlantInput => OUT_UC,
                     Source::Error => OUT_E,
                     Source::Residual => OUT_V,
                     Source::ModelOutput => OUT_YM,
@@ -658,7 +693,8 @@ impl MimoImc {
     /// Puts every internal state at the steady state of measurements `y` with plant inputs
     /// `u` and setpoints at `y`: the DOB at D̂ = C_Q(0)·(y − G_o(0)·u) (its own observer's DC
     /// gains: G(0)⁻¹ y − u for the full observer, the diagonal form for the improved one), the
-    /// internal model driven by u_c = u + D̂. `model` is the model matrix the controller was
+    /// internal model driven by u_c = u + D̂ (u_c = u with the DOB switched off, the observer
+    /// still estimating). `model` is the model matrix the controller was
     /// built for. Returns false when there is no steady state (singular dynamics).
     pub fn settle(&mut self, model: &TfMatrix, y: &[f64], u: &[f64]) -> bool {
         let n = self.n;
@@ -687,7 +723,12 @@ impl MimoImc {
         if !d_hat.iter().all(|d| d.is_finite()) {
             return false;
         }
-        let u_c: Vec<f64> = u.iter().zip(&d_hat).map(|(a, b)| a + b).collect();
+        let subtract = self.subtract;
+        let u_c: Vec<f64> = u
+            .iter()
+            .zip(&d_hat)
+            .map(|(a, b)| if subtract { a + b } else { *a })
+            .collect();
         let y_model = times(&g0, &u_c);
         let e = y_model.clone();
         let mut delayed = Vec::new();
@@ -740,9 +781,15 @@ impl MimoImc {
 impl Persist for MimoImc {
     fn save(&self, out: &mut Vec<f64>) {
         self.system.save(out);
+        crate::persist::push_flag(out, self.subtract);
     }
 
     fn load(&mut self, input: &mut Reader) -> Result<(), PersistError> {
-        self.system.load(input)
+        let mut system = self.system.clone();
+        system.load(input)?;
+        let subtract = input.flag("DOB switch")?;
+        self.system = system;
+        self.set_dob_subtracted(subtract);
+        Ok(())
     }
 }

@@ -2,7 +2,8 @@
 //! is u_manual exactly and the controller tracks it; switching to automatic, and switching
 //! the DOB on or off while running, leave the plant input continuous (jump ≤ 10⁻⁹ at an
 //! unchanged error) for every SISO kind (IMC, AADC, MAADC; the FOPDT FMU and the spec-driven
-//! ones, the integrating inverse of the mass-spring included).
+//! ones, the integrating inverse of the mass-spring included) and for the nonlinear IMC and
+//! MAADC, continuous and sampled.
 
 use quell_tests::{open, vr};
 use quell_validate::import::{Fmu, Instance};
@@ -50,15 +51,40 @@ impl Loop<'_> {
 /// Runs automatic → manual → automatic → DOB switched → switched back, at a constant error,
 /// and returns the largest jump of the plant input at the switches.
 fn largest_jump(file: &str, settings: &[(&str, bool)], r: f64, y: f64, u_manual: f64) -> f64 {
+    largest_jump_with(file, settings, &[], (r, y, u_manual))
+}
+
+/// [`largest_jump`] with Real parameters `reals` too; the setpoint is `r` or, for the
+/// nonlinear FMUs, `r_y`.
+fn largest_jump_with(
+    file: &str,
+    settings: &[(&str, bool)],
+    reals: &[(&str, f64)],
+    (r, y, u_manual): (f64, f64, f64),
+) -> f64 {
     let fmu = open(file);
-    let inst = start(&fmu, settings);
+    let inst = fmu.instantiate("modes").unwrap();
+    inst.setup_experiment(None, 0.0, None).unwrap();
+    inst.enter_initialization_mode().unwrap();
+    for (name, value) in settings {
+        inst.set_boolean(&[vr(&fmu, name)], &[*value]).unwrap();
+    }
+    for (name, value) in reals {
+        inst.set_real(&[vr(&fmu, name)], &[*value]).unwrap();
+    }
+    inst.exit_initialization_mode().unwrap();
     let mut lp = Loop {
         fmu: &fmu,
         inst,
         t: 0.0,
     };
+    let setpoint = if suffixes(&fmu, "r_").is_empty() {
+        "r"
+    } else {
+        "r_y"
+    };
     lp.inst
-        .set_real(&[vr(&fmu, "r"), vr(&fmu, "y")], &[r, y])
+        .set_real(&[vr(&fmu, setpoint), vr(&fmu, "y")], &[r, y])
         .unwrap();
     lp.steps(200, |_| {});
     let automatic = lp.u();
@@ -116,6 +142,70 @@ fn every_siso_kind_switches_modes_and_the_dob_without_a_bump() {
 }
 
 #[test]
+fn the_nonlinear_imc_and_maadc_switch_modes_and_the_dob_without_a_bump() {
+    // The §9.4 CSTR controller as MAADC and as IMC alone, continuous and sampled (T = 0.05 s,
+    // five communication steps; the switches fall on sample instants, where a sampled
+    // controller takes them).
+    type Settings<'a> = (&'a [(&'a str, bool)], &'a [(&'a str, f64)]);
+    let cases: &[Settings] = &[
+        (&[], &[]),
+        (&[("dob_enabled", false)], &[]),
+        (&[], &[("sample_period", 0.05)]),
+        (&[("dob_enabled", false)], &[("sample_period", 0.05)]),
+    ];
+    for (settings, reals) in cases {
+        let jump = largest_jump_with("CstrMaadc.fmu", settings, reals, (0.5, 0.47, 0.6));
+        assert!(
+            jump <= 1e-9,
+            "CstrMaadc {settings:?} {reals:?}: jump {jump}"
+        );
+    }
+}
+
+#[test]
+fn the_nonlinear_maadc_started_at_an_operating_point_stays_there() {
+    // The CSTR at rest under u = 0.35 (x2 = y_s); the controller started there with r = y = y_s
+    // keeps u = 0.35, continuous and sampled. The steady output is found by integrating the
+    // plant model here.
+    use quell_control::nonlinear::builtin::Builtin;
+    use quell_control::nonlinear::integrate::{integrate, Tolerance};
+    use quell_control::nonlinear::ControlAffine;
+    let model = Builtin::named("cstr").unwrap();
+    let mut x = model.initial_state();
+    integrate(
+        |x| model.derivative(x, &[0.35]),
+        &mut x,
+        300.0,
+        0.0,
+        &Tolerance::default(),
+    )
+    .unwrap();
+    let y_s = model.h(&x)[0];
+    for period in [0.0, 0.05] {
+        let fmu = open("CstrMaadc.fmu");
+        let inst = fmu.instantiate("start").unwrap();
+        inst.setup_experiment(None, 0.0, None).unwrap();
+        inst.enter_initialization_mode().unwrap();
+        let names = ["u_start", "y_start", "sample_period", "r_y", "y"];
+        let vrs: Vec<u32> = names.iter().map(|n| vr(&fmu, n)).collect();
+        inst.set_real(&vrs, &[0.35, y_s, period, y_s, y_s]).unwrap();
+        inst.set_boolean(&[vr(&fmu, "steady_start")], &[true])
+            .unwrap();
+        inst.exit_initialization_mode().unwrap();
+        let mut t = 0.0;
+        for k in 0..1000 {
+            let u = inst.get_real(&[vr(&fmu, "u")]).unwrap()[0];
+            assert!(
+                (u - 0.35).abs() <= 1e-9,
+                "period {period}: u = {u} at step {k}"
+            );
+            inst.do_step(t, 0.01).unwrap();
+            t += 0.01;
+        }
+    }
+}
+
+#[test]
 fn in_manual_the_dob_sees_the_applied_input() {
     // The FOPDT controller in manual with y at the model's steady response to u_manual: the
     // estimate goes to 0 (no disturbance), as the DOB compares y with the applied input.
@@ -154,12 +244,15 @@ fn suffixes(fmu: &Fmu, prefix: &str) -> Vec<String> {
 fn mimo_controllers_started_at_an_operating_point_stay_there() {
     // Every MIMO kind: direct (IMC), inverted (C and K), V structure, with the MIMO DOB and
     // with the improved DOB. Inputs r = y = y_start; the plant inputs stay at u_start.
-    for file in [
-        "FourTankDirect.fmu",
-        "WoodBerryInverted.fmu",
-        "FourTankVImc.fmu",
-        "ShellHeavyOilMaadc.fmu",
-        "GrindingCircuitMaadc.fmu",
+    // The DOB kinds also with the DOB switched off (the observer still estimating).
+    for (file, dob) in [
+        ("FourTankDirect.fmu", true),
+        ("WoodBerryInverted.fmu", true),
+        ("FourTankVImc.fmu", true),
+        ("ShellHeavyOilMaadc.fmu", true),
+        ("GrindingCircuitMaadc.fmu", true),
+        ("ShellHeavyOilMaadc.fmu", false),
+        ("GrindingCircuitMaadc.fmu", false),
     ] {
         let fmu = open(file);
         let (inputs, outputs) = (suffixes(&fmu, "u_start_"), suffixes(&fmu, "y_start_"));
@@ -180,6 +273,10 @@ fn mimo_controllers_started_at_an_operating_point_stay_there() {
         }
         inst.set_boolean(&[vr(&fmu, "steady_start")], &[true])
             .unwrap();
+        if !dob {
+            inst.set_boolean(&[vr(&fmu, "dob_enabled")], &[false])
+                .unwrap();
+        }
         inst.exit_initialization_mode().unwrap();
         let u_vrs: Vec<u32> = inputs.iter().map(|u| vr(&fmu, u)).collect();
         let mut t = 0.0;
@@ -200,6 +297,7 @@ fn mimo_controllers_started_at_an_operating_point_stay_there() {
 
 #[test]
 fn mimo_controllers_switch_from_manual_to_automatic_without_a_bump() {
+    let mut with_dob = 0;
     for file in [
         "FourTankDirect.fmu",
         "WoodBerryInverted.fmu",
@@ -257,7 +355,37 @@ fn mimo_controllers_switch_from_manual_to_automatic_without_a_bump() {
         }
         run(50, &mut t);
         assert!(inst.get_real(&u_vrs).unwrap().iter().all(|u| u.is_finite()));
+        // The DOB switched off and on again while running (the kinds that have one).
+        if !suffixes(&fmu, "d_hat_").is_empty() {
+            with_dob += 1;
+            let dob = vr(&fmu, "dob_enabled");
+            let d_vrs: Vec<u32> = inputs
+                .iter()
+                .map(|u| vr(&fmu, &format!("d_hat_{u}")))
+                .collect();
+            for on in [false, true] {
+                let before = inst.get_real(&u_vrs).unwrap();
+                let d_hat = inst.get_real(&d_vrs).unwrap();
+                assert!(
+                    d_hat.iter().any(|d| d.abs() > 1e-4),
+                    "{file}: the switch must be a real one (D̂ = {d_hat:?})"
+                );
+                inst.set_boolean(&[dob], &[on]).unwrap();
+                let after = inst.get_real(&u_vrs).unwrap();
+                for (b, a) in before.iter().zip(&after) {
+                    assert!(
+                        (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
+                        "{file}, DOB {on}: {before:?} -> {after:?}"
+                    );
+                }
+                run(50, &mut t);
+            }
+        }
     }
+    assert_eq!(
+        with_dob, 2,
+        "the MIMO DOB kinds: full (Shell) and improved (grinding)"
+    );
 }
 
 #[test]

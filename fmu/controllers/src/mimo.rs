@@ -6,8 +6,10 @@
 //! The FMU's inputs are `r_<output>` and `<output>`; its outputs `<input>` (u) and
 //! `e_<output>` (the IMC errors r − y + G_m u). The filter time constants of the
 //! decoupling kinds are the parameters `lambda_<output>`; with a DOB, `dob_lambda_<output>`
-//! and `dob_enabled` (false: the same FMU runs as IMC alone) are parameters too, and the
-//! estimates are outputs `d_hat_<input>`. Actuator limits are the parameters
+//! and `dob_enabled` (false: the same FMU runs as IMC alone; tunable, switching it while
+//! running is bumpless, as C is re-initialized once at the switch; with it off the observer
+//! keeps estimating on the applied inputs) are parameters too, and the estimates are outputs
+//! `d_hat_<input>`. Actuator limits are the parameters
 //! `u_min_<input>`, `u_max_<input>`, `rate_max_<input>` (a spec's `[limits]` gives their start
 //! values), `anti_windup` (the internal model and the DOB see the applied inputs) and
 //! `keep_direction` (the applied vector keeps the direction of the controller's move,
@@ -136,12 +138,15 @@ fn variables(spec: &MimoControllerSpec) -> Vec<Variable> {
                 .tunable(),
             );
         }
-        v.push(Variable::boolean_parameter(
-            "dob_enabled",
-            vr::DOB_ENABLED,
-            true,
-            "Use the MIMO DOB (false = IMC alone)",
-        ));
+        v.push(
+            Variable::boolean_parameter(
+                "dob_enabled",
+                vr::DOB_ENABLED,
+                true,
+                "Subtract the MIMO DOB's estimate (false = IMC alone, the observer still estimating); switching while running is bumpless",
+            )
+            .tunable(),
+        );
     }
     for (j, u) in body.model.inputs.iter().enumerate() {
         let l = body.limits.limits(j);
@@ -305,6 +310,9 @@ pub struct MimoSpecController {
     applied_cs: Vec<f64>,
     /// Whether the last communication point was in manual.
     manual: bool,
+    /// Whether the DOB was switched since the last communication point (C is re-initialized
+    /// at the next one).
+    switched: bool,
     /// The sample clock of a sampled controller (held: plant inputs, errors, estimates).
     clock: Option<SampleClock>,
     /// Setpoints and measurements at a sample instant, and the values held there.
@@ -323,7 +331,8 @@ impl MimoSpecController {
     /// inputs continue from the outputs before the switch (the bumpless transfer).
     fn sync(&mut self, t: f64, values: &Values) {
         let manual = Self::in_manual(values);
-        if !manual && self.manual {
+        if !manual && (self.manual || self.switched) {
+            self.switched = false;
             for j in 0..self.applied.len() {
                 self.applied[j] = values.real(vr::OUTPUT + j as u32);
             }
@@ -506,8 +515,10 @@ impl MimoSpecController {
         let width = block.outputs() + block.inputs();
         let mut keep = Vec::new();
         let mut outputs = Vec::new();
+        // The plant inputs: u_c − D̂, or u_c with the DOB switched off.
+        let u_block = if self.imc.dob_subtracted() { 0 } else { 2 };
         for j in 0..n {
-            keep.push(self.imc.output_index(0, j));
+            keep.push(self.imc.output_index(u_block, j));
             outputs.push(vr::OUTPUT + j as u32);
         }
         for i in 0..n {
@@ -555,7 +566,7 @@ impl MimoSpecController {
                 .collect(),
         };
         let (c, k) = body.controller_matrix(&lambda).map_err(|e| e.to_string())?;
-        let q = if !body.dob_lambda.is_empty() && values.boolean(vr::DOB_ENABLED) {
+        let q = if !body.dob_lambda.is_empty() {
             let l: Vec<f64> = (0..body.dob_lambda.len() as u32)
                 .map(|i| values.real(vr::DOB_LAMBDA + i))
                 .collect();
@@ -600,13 +611,21 @@ impl Model for MimoSpecController {
     fn tune(&mut self, spec: &MimoControllerSpec, values: &Values) -> Result<(), String> {
         self.configure(spec, values)?;
         let tuned = Self::build(spec, values)?;
-        self.imc.retune(&tuned).map_err(|e| e.to_string())
+        self.imc.retune(&tuned).map_err(|e| e.to_string())?;
+        if self.dob && values.boolean(vr::DOB_ENABLED) != self.imc.dob_subtracted() {
+            self.imc.set_dob_subtracted(!self.imc.dob_subtracted());
+            self.switched = true;
+        }
+        Ok(())
     }
 
     fn new(spec: &MimoControllerSpec, values: &Values, setup: &Setup) -> Result<Self, String> {
         let n = spec.body.loops();
         let m = spec.body.model.inputs.len();
         let mut imc = Self::build(spec, values)?;
+        if !spec.body.dob_lambda.is_empty() {
+            imc.set_dob_subtracted(values.boolean(vr::DOB_ENABLED));
+        }
         apply_start(&mut imc, spec, values)?;
         let mut c = Self {
             imc,
@@ -627,6 +646,7 @@ impl Model for MimoSpecController {
             applied_s: vec![0.0; m],
             applied_cs: vec![0.0; m],
             manual: false,
+            switched: false,
             clock: None,
             r_at: vec![0.0; n],
             y_at: vec![0.0; n],
@@ -660,6 +680,7 @@ impl Model for MimoSpecController {
             }
             return;
         }
+        let t = self.clock.as_ref().map_or(t, |c| c.sample_time(t));
         self.read(values);
         self.sync(t, values);
         let out = self.imc.outputs(t, &self.r, &self.y);
@@ -797,6 +818,7 @@ impl Model for MimoSpecController {
             l.save(out);
         }
         out.push(f64::from(u8::from(self.manual)));
+        out.push(f64::from(u8::from(self.switched)));
         if let Some(clock) = &self.clock {
             clock.save(out);
         }
@@ -810,14 +832,20 @@ impl Model for MimoSpecController {
         for l in &mut limiters {
             l.load(&mut reader).map_err(|e| e.to_string())?;
         }
-        let manual = reader
-            .finite(1, "operating mode")
-            .map_err(|e| e.to_string())?[0]
-            != 0.0;
+        let flags = reader
+            .finite(2, "operating mode")
+            .map_err(|e| e.to_string())?;
+        let (manual, switched) = (flags[0] != 0.0, flags[1] != 0.0);
+        let mut clock = self.clock.clone();
+        if let Some(c) = clock.as_mut() {
+            c.load(&mut reader).map_err(|e| e.to_string())?;
+        }
         reader.finish().map_err(|e| e.to_string())?;
         self.imc = imc;
         self.limiters = limiters;
         self.manual = manual;
+        self.switched = switched;
+        self.clock = clock;
         Ok(())
     }
 }
