@@ -137,6 +137,7 @@ fn every_siso_kind_switches_modes_and_the_dob_without_a_bump() {
     ];
     for (file, settings) in cases {
         let jump = largest_jump(file, settings, 0.5, 0.2, 0.37);
+        println!("{file} {settings:?}: largest relative jump {jump:e}");
         assert!(jump <= 1e-9, "{file} {settings:?}: jump {jump}");
     }
 }
@@ -155,6 +156,7 @@ fn the_nonlinear_imc_and_maadc_switch_modes_and_the_dob_without_a_bump() {
     ];
     for (settings, reals) in cases {
         let jump = largest_jump_with("CstrMaadc.fmu", settings, reals, (0.5, 0.47, 0.6));
+        println!("CstrMaadc {settings:?} {reals:?}: largest relative jump {jump:e}");
         assert!(
             jump <= 1e-9,
             "CstrMaadc {settings:?} {reals:?}: jump {jump}"
@@ -347,12 +349,21 @@ fn mimo_controllers_switch_from_manual_to_automatic_without_a_bump() {
         let before = inst.get_real(&u_vrs).unwrap();
         inst.set_boolean(&[vr(&fmu, "auto")], &[true]).unwrap();
         let after = inst.get_real(&u_vrs).unwrap();
-        for (b, a) in before.iter().zip(&after) {
-            assert!(
-                (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
-                "{file}: {before:?} -> {after:?}"
-            );
-        }
+        let jump = |before: &[f64], after: &[f64]| {
+            before
+                .iter()
+                .zip(after)
+                .map(|(b, a)| (a - b).abs() / (1.0 + b.abs()))
+                .fold(0.0f64, f64::max)
+        };
+        println!(
+            "{file} to automatic: largest relative jump {:e}",
+            jump(&before, &after)
+        );
+        assert!(
+            jump(&before, &after) <= 1e-9,
+            "{file}: {before:?} -> {after:?}"
+        );
         run(50, &mut t);
         assert!(inst.get_real(&u_vrs).unwrap().iter().all(|u| u.is_finite()));
         // The DOB switched off and on again while running (the kinds that have one).
@@ -372,12 +383,14 @@ fn mimo_controllers_switch_from_manual_to_automatic_without_a_bump() {
                 );
                 inst.set_boolean(&[dob], &[on]).unwrap();
                 let after = inst.get_real(&u_vrs).unwrap();
-                for (b, a) in before.iter().zip(&after) {
-                    assert!(
-                        (a - b).abs() <= 1e-9 * (1.0 + b.abs()),
-                        "{file}, DOB {on}: {before:?} -> {after:?}"
-                    );
-                }
+                println!(
+                    "{file} DOB {on}: largest relative jump {:e}",
+                    jump(&before, &after)
+                );
+                assert!(
+                    jump(&before, &after) <= 1e-9,
+                    "{file}, DOB {on}: {before:?} -> {after:?}"
+                );
                 run(50, &mut t);
             }
         }
