@@ -258,3 +258,36 @@ fn nonlinear_specs_take_a_range_on_maadc_only() {
     .to_string();
     assert!(e.contains("maadc only"), "{e}");
 }
+
+#[test]
+fn the_nonlinear_maadc_limits_are_tunable_and_a_rate_limit_needs_a_sample_period() {
+    use quell_tests::{open, vr};
+    let fmu = open("CstrMaadc.fmu");
+    let inst = fmu.instantiate("tune").unwrap();
+    inst.setup_experiment(None, 0.0, None).unwrap();
+    inst.enter_initialization_mode().unwrap();
+    inst.exit_initialization_mode().unwrap();
+    let (r, y, u) = (vr(&fmu, "r_y"), vr(&fmu, "y"), vr(&fmu, "u"));
+    inst.set_real(&[r, y], &[0.6, 0.47]).unwrap();
+    let mut t = 0.0;
+    for _ in 0..20 {
+        inst.do_step(t, 0.01).unwrap();
+        t += 0.01;
+    }
+    let free = inst.get_real(&[u]).unwrap()[0];
+    // A range that binds, set while running: the output is the bound at once.
+    let bound = 0.5 * free;
+    inst.set_real(&[vr(&fmu, "u_max")], &[bound]).unwrap();
+    assert_eq!(inst.get_real(&[u]).unwrap()[0], bound, "free {free}");
+    inst.do_step(t, 0.01).unwrap();
+    assert_eq!(inst.get_real(&[u]).unwrap()[0], bound);
+    // A rate limit on the continuous controller is refused naming it and why.
+    let err = inst
+        .set_real(&[vr(&fmu, "rate_max")], &[1.0])
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("rate_max") && err.contains("sample_period > 0"),
+        "{err}"
+    );
+}

@@ -231,6 +231,27 @@ pub fn equilibrium_with_input<M: ControlAffine>(model: &M, z0: &[f64], u: f64) -
     newton(|z| model.derivative(z, &[u]).to_vec(), z0.to_vec())
 }
 
+/// Why the design's input range is unusable, if it is.
+fn check_limits(design: &NonlinearMaadcDesign) -> Result<(), DesignError> {
+    if design.limits.is_some() && design.relative_degree != 1 {
+        return Err(DesignError::Parameter {
+            name: "relative_degree",
+            value: design.relative_degree as f64,
+            expected: "1 with actuator limits (the anti-windup conditioning of the IMC filter is implemented for relative degree 1)",
+        });
+    }
+    if let Some((lo, hi)) = design.limits {
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(DesignError::Parameter {
+                name: "u_min",
+                value: lo,
+                expected: "finite limits with u_min < u_max",
+            });
+        }
+    }
+    Ok(())
+}
+
 impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     /// The controller with both model copies at `x0`.
     pub fn new(
@@ -255,22 +276,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
                 expected: "the model's relative degree, between 1 and 3",
             });
         }
-        if design.limits.is_some() && design.relative_degree != 1 {
-            return Err(DesignError::Parameter {
-                name: "relative_degree",
-                value: design.relative_degree as f64,
-                expected: "1 with actuator limits (the anti-windup conditioning of the IMC filter is implemented for relative degree 1)",
-            });
-        }
-        if let Some((lo, hi)) = design.limits {
-            if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-                return Err(DesignError::Parameter {
-                    name: "u_min",
-                    value: lo,
-                    expected: "finite limits with u_min < u_max",
-                });
-            }
-        }
+        check_limits(&design)?;
         let r = design.relative_degree;
         let mut state = vec![0.0; 2 * n + 3 * r];
         state[..n].copy_from_slice(x0);
@@ -471,6 +477,23 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         self.started = true;
         self.observer_live = self.design.dob;
         true
+    }
+
+    /// Changes the input range (None: unlimited) and the anti-windup switch while running;
+    /// refused, changing nothing, where [`NonlinearMaadc::new`] would refuse them.
+    pub fn set_limits(
+        &mut self,
+        limits: Option<(f64, f64)>,
+        anti_windup: bool,
+    ) -> Result<(), DesignError> {
+        let design = NonlinearMaadcDesign {
+            limits,
+            anti_windup,
+            ..self.design
+        };
+        check_limits(&design)?;
+        self.design = design;
+        Ok(())
     }
 
     /// Switches the DOB on or off while running. Off, its observer freezes; on, it starts

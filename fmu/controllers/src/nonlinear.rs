@@ -248,26 +248,30 @@ fn maadc_variables(spec: &NonlinearControllerSpec, model: &Builtin) -> Vec<Varia
             vr::U_MIN,
             spec.body.limits.limits().u_min,
             "Lowest plant input (actuator limit)",
-        ),
+        )
+        .tunable(),
         Variable::real_parameter(
             "u_max",
             vr::U_MAX,
             spec.body.limits.limits().u_max,
             "Highest plant input (actuator limit)",
-        ),
+        )
+        .tunable(),
         Variable::boolean_parameter(
             "anti_windup",
             vr::ANTI_WINDUP,
             spec.body.limits.anti_windup,
             "The internal model and the DOB see the applied (limited) input; false: the naive clamp after the controller",
-        ),
+        )
+        .tunable(),
         Variable::real_parameter(
             "rate_max",
             vr::RATE_MAX,
             spec.body.limits.limits().rate_max,
             "Largest rate of change of the plant input, per second (with sample_period > 0)",
         )
-        .min(f64::MIN_POSITIVE),
+        .min(f64::MIN_POSITIVE)
+        .tunable(),
         Variable::real_parameter(
             "sample_period",
             vr::SAMPLE_PERIOD,
@@ -605,6 +609,45 @@ impl NonlinearSpecController {
     }
 }
 
+/// The maadc kind's limit parameters: the limits in force and the input range of the design
+/// (None when unlimited), or why they are unusable (a rate limit needs a sample period and
+/// relative degree 1).
+fn maadc_limits(
+    values: &Values,
+    sampled: bool,
+    relative_degree: usize,
+) -> Result<(Limits, Option<(f64, f64)>), String> {
+    let limits = Limits {
+        u_min: values.real(vr::U_MIN),
+        u_max: values.real(vr::U_MAX),
+        rate_max: values.real(vr::RATE_MAX),
+    };
+    if let Some(why) = limits.problem() {
+        return Err(format!("actuator limits: {why}"));
+    }
+    let rate_limited = limits.rate_max != Limits::NONE.rate_max;
+    if rate_limited && !sampled {
+        return Err(format!(
+            "rate_max = {}: a rate limit needs sample_period > 0 (in continuous time the plant input is computed inside the controller's ODE, which has no rate state)",
+            limits.rate_max
+        ));
+    }
+    if rate_limited && relative_degree != 1 {
+        return Err(format!(
+            "rate_max = {}: with relative degree {relative_degree} (the anti-windup conditioning of the IMC filter is implemented for relative degree 1)",
+            limits.rate_max
+        ));
+    }
+    let magnitude = Limits {
+        rate_max: Limits::NONE.rate_max,
+        ..limits
+    };
+    Ok((
+        limits,
+        (magnitude != Limits::NONE).then_some((limits.u_min, limits.u_max)),
+    ))
+}
+
 fn integration(e: IntegrationError, t: f64, h: f64) -> Result<Step, String> {
     match e {
         IntegrationError::TooManySteps(n) => Ok(Step::Discard(format!(
@@ -716,43 +759,19 @@ impl Model for NonlinearSpecController {
                 .map_err(|e| e.to_string())?,
             )),
             NonlinearKind::Maadc => {
-                let limits = Limits {
-                    u_min: values.real(vr::U_MIN),
-                    u_max: values.real(vr::U_MAX),
-                    rate_max: values.real(vr::RATE_MAX),
-                };
-                if let Some(why) = limits.problem() {
-                    return Err(format!("actuator limits: {why}"));
-                }
                 let period = values.real(vr::SAMPLE_PERIOD);
                 if !(period.is_finite() && period >= 0.0) {
                     return Err(format!(
                         "sample_period = {period}: expected a finite period ≥ 0 (0: continuous)"
                     ));
                 }
-                let rate_limited = limits.rate_max != Limits::NONE.rate_max;
-                if rate_limited && period == 0.0 {
-                    return Err(format!(
-                        "rate_max = {}: a rate limit needs sample_period > 0 (in continuous time the plant input is computed inside the controller's ODE, which has no rate state)",
-                        limits.rate_max
-                    ));
-                }
-                if rate_limited && r[0] != 1 {
-                    return Err(format!(
-                        "rate_max = {}: with relative degree {} (the anti-windup conditioning of the IMC filter is implemented for relative degree 1)",
-                        limits.rate_max, r[0]
-                    ));
-                }
-                let magnitude = Limits {
-                    rate_max: Limits::NONE.rate_max,
-                    ..limits
-                };
+                let (limits, range) = maadc_limits(values, period > 0.0, r[0])?;
                 let design = NonlinearMaadcDesign {
                     relative_degree: r[0],
                     lambda: values.real(vr::LAMBDA),
                     tau: values.real(vr::TAU),
                     dob: values.boolean(vr::DOB_ENABLED),
-                    limits: (magnitude != Limits::NONE).then_some((limits.u_min, limits.u_max)),
+                    limits: range,
                     anti_windup: values.boolean(vr::ANTI_WINDUP),
                 };
                 let mut controller =
@@ -973,6 +992,12 @@ impl Model for NonlinearSpecController {
 
     fn tune(&mut self, _: &NonlinearControllerSpec, values: &Values) -> Result<(), String> {
         if let Runtime::Maadc(m) = &mut self.state.runtime {
+            let r = m.controller.design().relative_degree;
+            let (limits, range) = maadc_limits(values, m.clock.is_some(), r)?;
+            m.controller
+                .set_limits(range, values.boolean(vr::ANTI_WINDUP))
+                .map_err(|e| format!("actuator limits: {e}"))?;
+            m.limits = limits;
             let on = values.boolean(vr::DOB_ENABLED);
             if on != m.controller.design().dob {
                 m.controller.set_dob(on);
