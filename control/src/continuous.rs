@@ -1100,7 +1100,7 @@ pub fn simulate_with(
             )
         }
         .map_err(|error| ReferenceError::Integration { t, error })?;
-        suggestion = stats.last_step;
+        suggestion = stats.next_step;
         t = end;
         if jump {
             // The left limit: signals and delayed values just before the jump.

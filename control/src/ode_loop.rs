@@ -215,7 +215,7 @@ pub fn simulate(
                 &settings.tolerance,
             )
             .map_err(|error| ReferenceError::Integration { t, error })?;
-        suggestion = stats.last_step;
+        suggestion = stats.next_step;
         t = end;
         if jump {
             ev.evaluate(last, &x[..n], signal);

@@ -358,7 +358,7 @@ impl Model for NonlinearPlant {
         );
         match result {
             Ok(stats) => {
-                self.state.suggestion = stats.last_step;
+                self.state.suggestion = stats.next_step;
                 self.internal_steps = stats.accepted + stats.rejected;
                 Ok(Step::Complete)
             }

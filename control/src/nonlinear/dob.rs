@@ -447,7 +447,7 @@ impl<M: ControlAffine + Clone> ObserverDob<M> {
         self.state = s;
         self.integrator = integrator;
         let stats = result?;
-        self.suggestion = stats.last_step;
+        self.suggestion = stats.next_step;
         self.internal_steps = stats.accepted + stats.rejected;
         Ok(())
     }

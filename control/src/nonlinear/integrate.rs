@@ -111,8 +111,11 @@ pub struct Stats {
     pub accepted: usize,
     /// Internal steps rejected by the error control.
     pub rejected: usize,
-    /// The last accepted internal step (a suggestion for the next call).
+    /// The last accepted internal step.
     pub last_step: f64,
+    /// The step the error control proposes next: the suggestion for a following call (where
+    /// the last step was shortened to end on the call's end, the step it had proposed).
+    pub next_step: f64,
 }
 
 /// The Dormand-Prince 5(4) integrator with its work buffers: once sized for a state
@@ -175,12 +178,14 @@ impl Integrator {
             last_step: dt,
             ..Stats::default()
         };
+        let mut proposed = dt;
         while t < h {
             if stats.accepted + stats.rejected >= tol.max_steps {
                 return Err(IntegrationError::TooManySteps(tol.max_steps));
             }
             let last = t + dt >= h * (1.0 - 1e-14);
             if last {
+                proposed = dt;
                 dt = h - t;
             }
             for (s, row) in A.iter().enumerate().skip(1) {
@@ -233,6 +238,7 @@ impl Integrator {
                     (0.9 * err.powf(-0.2)).clamp(0.2, 5.0)
                 };
                 dt *= grow;
+                stats.next_step = if last { proposed.max(dt) } else { dt };
             } else {
                 stats.rejected += 1;
                 dt *= (0.9 * err.powf(-0.2)).clamp(0.1, 1.0);
@@ -265,5 +271,5 @@ pub fn integrate<V: AsRef<[f64]>>(
         first_step,
         tol,
     )?;
-    Ok(stats.last_step)
+    Ok(stats.next_step)
 }

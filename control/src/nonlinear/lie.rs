@@ -84,6 +84,12 @@ fn lf4<M: ControlAffine, T: Scalar>(m: &M, x: &[T], i: usize) -> T {
     directional(x, &v, |y| lf3(m, y, i))
 }
 
+/// L_v h_i(x), the derivative of output i along a given vector `v` at x (with v = f(x), the
+/// same value as L_f h_i; with v = g_j(x), as L_{g_j} h_i).
+pub fn lie_along<M: ControlAffine, T: Scalar>(m: &M, x: &[T], v: &[T], i: usize) -> T {
+    directional(x, v, |y| lf0(m, y, i))
+}
+
 /// L_f^k h_i(x) for k ≤ [`MAX_ORDER`].
 pub fn lie_f<M: ControlAffine, T: Scalar>(m: &M, x: &[T], i: usize, k: usize) -> T {
     match k {

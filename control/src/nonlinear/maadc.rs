@@ -48,8 +48,9 @@
 //! input does not jump) and estimates from there.
 
 use super::integrate::{IntegrationError, Integrator, Tolerance};
-use super::lie::{lie_f, lie_g_lie_f};
+use super::lie::{lie_along, lie_f, lie_g_lie_f};
 use super::ControlAffine;
+use super::Values;
 use crate::error::DesignError;
 use crate::persist::{push_flag, Persist, PersistError, Reader};
 
@@ -109,6 +110,23 @@ pub enum Drive {
         /// anti-windup switch says.
         tracking: bool,
     },
+}
+
+/// A model's vector fields f and g at one state.
+#[derive(Debug, Clone, Default)]
+struct Fields {
+    f: Values<f64>,
+    g: Values<f64>,
+}
+
+impl Fields {
+    /// ż = f + g·u into `out` (as [`ControlAffine::derivative`] computes it).
+    fn derivative(&self, u: f64, out: &mut [f64]) {
+        for (k, d) in out.iter_mut().enumerate() {
+            *d = self.f[k];
+            *d += self.g[k] * u;
+        }
+    }
 }
 
 /// A running nonlinear IMC or MAADC for model `M`.
@@ -317,6 +335,25 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         (target - lie_f(&self.model, z, 0, r)) / lie_g_lie_f(&self.model, z, 0, 0, r - 1)
     }
 
+    /// [`Self::inverse`] at z with f(z), g(z) already evaluated (`fields`): for relative
+    /// degree 1 the Lie derivatives are taken along them (the same values, one evaluation of
+    /// the model's vector fields instead of two).
+    fn inverse_at(&self, z: &[f64], fields: &Fields, target: f64) -> f64 {
+        if self.design.relative_degree == 1 {
+            (target - lie_along(&self.model, z, &fields.f, 0))
+                / lie_along(&self.model, z, &fields.g, 0)
+        } else {
+            self.inverse(z, target)
+        }
+    }
+
+    fn fields(&self, z: &[f64]) -> Fields {
+        Fields {
+            f: self.model.f(z),
+            g: self.model.g(z, 0),
+        }
+    }
+
     fn clamp(&self, u: f64) -> f64 {
         match self.design.limits {
             Some((lo, _)) if u < lo => lo,
@@ -326,31 +363,47 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     }
 
     fn signals(&self, s: &[f64], setpoint: f64, y: f64) -> NonlinearOutputs {
+        self.evaluate(s, setpoint, y).0
+    }
+
+    /// The signals at `s`, the observer's v̂ (0 while the observer does not run) and the
+    /// vector fields at the two model states (at z_o only while the observer runs).
+    fn evaluate(&self, s: &[f64], setpoint: f64, y: f64) -> (NonlinearOutputs, f64, [Fields; 2]) {
         let (n, r) = self.parts();
         let zc = &s[..n];
         let y_model = self.model.h(zc)[0];
         let e = setpoint - y + y_model;
         let ef = derivative_of_chain(e, &s[n..n + r], self.design.lambda);
-        let u_c = self.inverse(zc, ef);
-        let d_hat = if self.design.dob && self.observer_live {
+        let at_c = self.fields(zc);
+        let u_c = self.inverse_at(zc, &at_c, ef);
+        let mut at_o = Fields::default();
+        let (d_hat, v_hat) = if self.observer_live {
             let zo = &s[n + r..2 * n + r];
             let yd = derivative_of_chain(y, &s[2 * n + r..2 * n + 2 * r], self.design.tau);
-            self.inverse(zo, yd) - s[2 * n + 3 * r - 1]
+            at_o = self.fields(zo);
+            let v_hat = self.inverse_at(zo, &at_o, yd);
+            let d_hat = if self.design.dob {
+                v_hat - s[2 * n + 3 * r - 1]
+            } else {
+                0.0
+            };
+            (d_hat, v_hat)
         } else {
-            0.0
+            (0.0, 0.0)
         };
-        NonlinearOutputs {
+        let out = NonlinearOutputs {
             u: self.clamp(u_c - d_hat),
             u_c,
             d_hat,
             y_model,
-        }
+        };
+        (out, v_hat, [at_c, at_o])
     }
 
     /// The ODE's right-hand side at `s` for `setpoint` and `y`, `tau` into the step of `drive`.
     fn field(&self, s: &[f64], setpoint: f64, y: f64, tau: f64, drive: Drive, ds: &mut [f64]) {
         let (n, r) = self.parts();
-        let out = self.signals(s, setpoint, y);
+        let (out, v_hat, [at_c, at_o]) = self.evaluate(s, setpoint, y);
         let (applied, u_c, d_hat, tracking) = match drive {
             Drive::Own => (out.u, out.u_c, out.d_hat, false),
             Drive::Applied { u, du } => (self.clamp(u + du * tau), out.u_c, out.d_hat, true),
@@ -372,8 +425,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
             applied + d_hat
         };
         let filtered_input = if follows { applied } else { raw };
-        let dz = self.model.derivative(&s[..n], &[model_input]);
-        ds[..n].copy_from_slice(&dz);
+        at_c.derivative(model_input, &mut ds[..n]);
         let e = setpoint - y + out.y_model;
         chain_derivative(e, &s[n..n + r], self.design.lambda, &mut ds[n..n + r]);
         if follows && limited && !tracking && r == 1 {
@@ -388,11 +440,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
             ds[n + r..].fill(0.0);
             return;
         }
-        let zo = &s[n + r..2 * n + r];
-        let yd = derivative_of_chain(y, &s[2 * n + r..2 * n + 2 * r], self.design.tau);
-        let v_hat = self.inverse(zo, yd);
-        let dzo = self.model.derivative(zo, &[v_hat]);
-        ds[n + r..2 * n + r].copy_from_slice(&dzo);
+        at_o.derivative(v_hat, &mut ds[n + r..2 * n + r]);
         chain_derivative(
             y,
             &s[2 * n + r..2 * n + 2 * r],
@@ -627,7 +675,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         self.state = state;
         self.integrator = integrator;
         let stats = result?;
-        self.suggestion = stats.last_step;
+        self.suggestion = stats.next_step;
         self.last = Stats {
             internal_steps: stats.accepted + stats.rejected,
         };
