@@ -334,3 +334,49 @@ fn corrupt_states_are_refused_and_change_nothing() {
         );
     }
 }
+
+#[test]
+fn sampled_controllers_restore_their_clock_and_held_outputs() {
+    // A period of three steps, saved between two samples: the restored instance must take
+    // the next sample at the same instant with the same held values (SISO, MIMO, nonlinear).
+    use quell_tests::open;
+    let h = 0.01;
+    for (file, setpoint, measured, output) in [
+        ("FopdtImcMdob.fmu", "r", "y", "u"),
+        ("FourTankDirect.fmu", "r_y1", "y1", "u1"),
+        ("CstrMaadc.fmu", "r_y", "y", "u"),
+    ] {
+        let fmu = open(file);
+        let inst = fmu.instantiate("sampled").unwrap();
+        inst.setup_experiment(None, 0.0, None).unwrap();
+        inst.enter_initialization_mode().unwrap();
+        inst.set_real(&[vr(&fmu, "sample_period")], &[3.0 * h])
+            .unwrap();
+        inst.exit_initialization_mode().unwrap();
+        let (r, y, u) = (vr(&fmu, setpoint), vr(&fmu, measured), vr(&fmu, output));
+        let go = |from: usize, to: usize| -> Vec<f64> {
+            (from..to)
+                .map(|n| {
+                    let t = n as f64 * h;
+                    inst.set_real(&[r, y], &[0.55, 0.47 + 0.01 * (0.7 * t).sin()])
+                        .unwrap();
+                    let value = inst.get_real(&[u]).unwrap()[0];
+                    inst.do_step(t, h).unwrap();
+                    value
+                })
+                .collect()
+        };
+        go(0, 31);
+        let saved = inst.get_fmu_state().unwrap();
+        let bytes = inst.serialize_fmu_state(&saved).unwrap();
+        let first = go(31, 60);
+        let restored = inst.deserialize_fmu_state(&bytes).unwrap();
+        inst.set_fmu_state(&restored).unwrap();
+        let second = go(31, 60);
+        assert_eq!(first, second, "{file}");
+        assert!(
+            first.windows(2).any(|w| w[0] != w[1]),
+            "{file}: the output must move at the samples"
+        );
+    }
+}
