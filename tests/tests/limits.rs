@@ -290,4 +290,7 @@ fn the_nonlinear_maadc_limits_are_tunable_and_a_rate_limit_needs_a_sample_period
         err.contains("rate_max") && err.contains("sample_period > 0"),
         "{err}"
     );
+    // Refused, it changed nothing: the instance steps on at the bound.
+    inst.do_step(t + 0.01, 0.01).unwrap();
+    assert_eq!(inst.get_real(&[u]).unwrap()[0], bound);
 }
