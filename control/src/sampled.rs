@@ -48,6 +48,17 @@ impl SampleClock {
         }
     }
 
+    /// The clock a `sample_period` parameter asks for: None for 0 (the continuous
+    /// controller), or why the period is unusable (the message names `sample_period`).
+    pub fn for_period(period: f64, start: f64, outputs: usize) -> Result<Option<Self>, String> {
+        if !(period.is_finite() && period >= 0.0) {
+            return Err(format!(
+                "sample_period = {period}: expected a finite period ≥ 0 (0: continuous)"
+            ));
+        }
+        Ok((period > 0.0).then(|| Self::new(period, start, outputs)))
+    }
+
     /// The period.
     pub fn period(&self) -> f64 {
         self.period

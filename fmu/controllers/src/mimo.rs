@@ -652,15 +652,7 @@ impl Model for MimoSpecController {
             y_at: vec![0.0; n],
             held: vec![0.0; 2 * m + n],
         };
-        let period = values.real(vr::SAMPLE_PERIOD);
-        if !(period.is_finite() && period >= 0.0) {
-            return Err(format!(
-                "sample_period = {period}: expected a finite period ≥ 0 (0: continuous)"
-            ));
-        }
-        if period > 0.0 {
-            c.clock = Some(SampleClock::new(period, setup.start, 2 * m + n));
-        }
+        c.clock = SampleClock::for_period(values.real(vr::SAMPLE_PERIOD), setup.start, 2 * m + n)?;
         c.configure(spec, values)?;
         Ok(c)
     }

@@ -759,13 +759,9 @@ impl Model for NonlinearSpecController {
                 .map_err(|e| e.to_string())?,
             )),
             NonlinearKind::Maadc => {
-                let period = values.real(vr::SAMPLE_PERIOD);
-                if !(period.is_finite() && period >= 0.0) {
-                    return Err(format!(
-                        "sample_period = {period}: expected a finite period ≥ 0 (0: continuous)"
-                    ));
-                }
-                let (limits, range) = maadc_limits(values, period > 0.0, r[0])?;
+                let clock =
+                    SampleClock::for_period(values.real(vr::SAMPLE_PERIOD), setup.start, 4)?;
+                let (limits, range) = maadc_limits(values, clock.is_some(), r[0])?;
                 let design = NonlinearMaadcDesign {
                     relative_degree: r[0],
                     lambda: values.real(vr::LAMBDA),
@@ -790,7 +786,7 @@ impl Model for NonlinearSpecController {
                     limits,
                     limiter: Limiter::default(),
                     modes: modes(),
-                    clock: (period > 0.0).then(|| SampleClock::new(period, setup.start, 4)),
+                    clock,
                 }))
             }
         };

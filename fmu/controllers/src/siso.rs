@@ -93,25 +93,19 @@ pub(crate) fn configure_sampling(
     refs: (u32, u32),
     setup: &Setup,
 ) -> Result<(), String> {
-    let period = values.real(refs.0);
-    if !(period.is_finite() && period >= 0.0) {
-        return Err(format!(
-            "sample_period = {period}: expected a finite period ≥ 0 (0: continuous)"
-        ));
-    }
-    if period == 0.0 {
+    let Some(clock) = SampleClock::for_period(values.real(refs.0), setup.start, 3)? else {
         actuator.clock = None;
         return Ok(());
-    }
+    };
     let method = if values.boolean(refs.1) {
         quell_control::sampled::Discretization::Tustin
     } else {
         quell_control::sampled::Discretization::Zoh
     };
     controller
-        .set_sampling(period, method)
+        .set_sampling(clock.period(), method)
         .map_err(|e| e.to_string())?;
-    actuator.clock = Some(SampleClock::new(period, setup.start, 3));
+    actuator.clock = Some(clock);
     Ok(())
 }
 
