@@ -10,13 +10,17 @@ use quell_validate::import::{Fmu, Instance};
 
 const H: f64 = 0.01;
 
-/// An instance in the stepping state with Boolean parameters `settings` applied.
-fn start(fmu: &Fmu, settings: &[(&str, bool)]) -> Instance {
+/// An instance in the stepping state with Boolean parameters `settings` and Real variables
+/// `reals` set during initialization.
+fn start(fmu: &Fmu, settings: &[(&str, bool)], reals: &[(&str, f64)]) -> Instance {
     let inst = fmu.instantiate("modes").unwrap();
     inst.setup_experiment(None, 0.0, None).unwrap();
     inst.enter_initialization_mode().unwrap();
     for (name, value) in settings {
         inst.set_boolean(&[vr(fmu, name)], &[*value]).unwrap();
+    }
+    for (name, value) in reals {
+        inst.set_real(&[vr(fmu, name)], &[*value]).unwrap();
     }
     inst.exit_initialization_mode().unwrap();
     inst
@@ -63,16 +67,7 @@ fn largest_jump_with(
     (r, y, u_manual): (f64, f64, f64),
 ) -> f64 {
     let fmu = open(file);
-    let inst = fmu.instantiate("modes").unwrap();
-    inst.setup_experiment(None, 0.0, None).unwrap();
-    inst.enter_initialization_mode().unwrap();
-    for (name, value) in settings {
-        inst.set_boolean(&[vr(&fmu, name)], &[*value]).unwrap();
-    }
-    for (name, value) in reals {
-        inst.set_real(&[vr(&fmu, name)], &[*value]).unwrap();
-    }
-    inst.exit_initialization_mode().unwrap();
+    let inst = start(&fmu, settings, reals);
     let mut lp = Loop {
         fmu: &fmu,
         inst,
@@ -185,15 +180,14 @@ fn the_nonlinear_maadc_started_at_an_operating_point_stays_there() {
     let y_s = model.h(&x)[0];
     for period in [0.0, 0.05] {
         let fmu = open("CstrMaadc.fmu");
-        let inst = fmu.instantiate("start").unwrap();
-        inst.setup_experiment(None, 0.0, None).unwrap();
-        inst.enter_initialization_mode().unwrap();
-        let names = ["u_start", "y_start", "sample_period", "r_y", "y"];
-        let vrs: Vec<u32> = names.iter().map(|n| vr(&fmu, n)).collect();
-        inst.set_real(&vrs, &[0.35, y_s, period, y_s, y_s]).unwrap();
-        inst.set_boolean(&[vr(&fmu, "steady_start")], &[true])
-            .unwrap();
-        inst.exit_initialization_mode().unwrap();
+        let reals = [
+            ("u_start", 0.35),
+            ("y_start", y_s),
+            ("sample_period", period),
+            ("r_y", y_s),
+            ("y", y_s),
+        ];
+        let inst = start(&fmu, &[("steady_start", true)], &reals);
         let mut t = 0.0;
         for k in 0..1000 {
             let u = inst.get_real(&[vr(&fmu, "u")]).unwrap()[0];
@@ -212,7 +206,7 @@ fn in_manual_the_dob_sees_the_applied_input() {
     // The FOPDT controller in manual with y at the model's steady response to u_manual: the
     // estimate goes to 0 (no disturbance), as the DOB compares y with the applied input.
     let fmu = open("FopdtImcMdob.fmu");
-    let inst = start(&fmu, &[]);
+    let inst = start(&fmu, &[], &[]);
     let mut lp = Loop {
         fmu: &fmu,
         inst,
@@ -310,7 +304,7 @@ fn mimo_controllers_switch_from_manual_to_automatic_without_a_bump() {
     ] {
         let fmu = open(file);
         let (inputs, outputs) = (suffixes(&fmu, "u_manual_"), suffixes(&fmu, "y_start_"));
-        let inst = start(&fmu, &[]);
+        let inst = start(&fmu, &[], &[]);
         for (i, y) in outputs.iter().enumerate() {
             let value = 0.4 + 0.1 * i as f64;
             inst.set_real(
@@ -408,18 +402,14 @@ fn the_fopdt_controller_started_at_an_operating_point_stays_there_continuous_and
     // the difference as a disturbance), inputs r = y = y0.
     for (period, tustin) in [(0.0, false), (0.05, false), (0.05, true)] {
         let fmu = open("FopdtImcMdob.fmu");
-        let inst = fmu.instantiate("start").unwrap();
-        inst.setup_experiment(None, 0.0, None).unwrap();
-        inst.enter_initialization_mode().unwrap();
-        let names = ["u_start", "y_start", "sample_period", "r", "y"];
-        let vrs: Vec<u32> = names.iter().map(|n| vr(&fmu, n)).collect();
-        inst.set_real(&vrs, &[0.03, 0.5, period, 0.5, 0.5]).unwrap();
-        inst.set_boolean(
-            &[vr(&fmu, "steady_start"), vr(&fmu, "tustin")],
-            &[true, tustin],
-        )
-        .unwrap();
-        inst.exit_initialization_mode().unwrap();
+        let reals = [
+            ("u_start", 0.03),
+            ("y_start", 0.5),
+            ("sample_period", period),
+            ("r", 0.5),
+            ("y", 0.5),
+        ];
+        let inst = start(&fmu, &[("steady_start", true), ("tustin", tustin)], &reals);
         let mut t = 0.0;
         for k in 0..2000 {
             let u = inst.get_real(&[vr(&fmu, "u")]).unwrap()[0];
