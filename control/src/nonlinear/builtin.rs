@@ -267,4 +267,7 @@ impl ControlAffine for Builtin {
     fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
         dispatch!(self, m => m.h(x))
     }
+    fn output<T: Scalar>(&self, x: &[T], i: usize) -> T {
+        dispatch!(self, m => m.output(x, i))
+    }
 }

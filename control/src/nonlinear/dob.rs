@@ -329,15 +329,7 @@ impl<M: ControlAffine + Clone> ObserverDob<M> {
     }
 
     fn chain_output_derivative(&self, input: f64, chain: &[f64]) -> f64 {
-        let r = chain.len();
-        (0..=r)
-            .map(|k| {
-                let w = if k == 0 { input } else { chain[k - 1] };
-                let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
-                sign * binomial(r, k) * w
-            })
-            .sum::<f64>()
-            / self.tau.powi(r as i32)
+        super::maadc::derivative_of_chain(input, chain, self.tau)
     }
 
     fn v_hat(&self, s: &[f64], y: f64) -> f64 {

@@ -56,12 +56,22 @@ pub enum GeometryError {
 }
 
 fn directional<T: Scalar>(x: &[T], v: &[T], fun: impl Fn(&[Dual<T>]) -> Dual<T>) -> T {
-    let xs: super::Values<Dual<T>> = x.iter().zip(v).map(|(a, b)| Dual::new(*a, *b)).collect();
+    const INLINE: usize = 8;
+    if x.len() <= INLINE {
+        // A plain array: collecting into a small vector and moving it costs more than the
+        // model evaluation itself for small models.
+        let mut xs = [Dual::new(T::zero(), T::zero()); INLINE];
+        for ((d, a), b) in xs.iter_mut().zip(x).zip(v) {
+            *d = Dual::new(*a, *b);
+        }
+        return fun(&xs[..x.len()]).eps;
+    }
+    let xs: Vec<Dual<T>> = x.iter().zip(v).map(|(a, b)| Dual::new(*a, *b)).collect();
     fun(&xs).eps
 }
 
 fn lf0<M: ControlAffine, T: Scalar>(m: &M, x: &[T], i: usize) -> T {
-    m.h(x)[i]
+    m.output(x, i)
 }
 
 fn lf1<M: ControlAffine, T: Scalar>(m: &M, x: &[T], i: usize) -> T {

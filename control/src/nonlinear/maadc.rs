@@ -155,21 +155,17 @@ pub struct Stats {
     pub internal_steps: usize,
 }
 
-fn binomial(n: usize, k: usize) -> f64 {
-    (0..k).fold(1.0, |b, q| b * (n - q) as f64 / (q + 1) as f64)
-}
-
 /// s^r/(T s + 1)^r applied through a chain w_1 … w_r of lags with input w_0.
-fn derivative_of_chain(input: f64, chain: &[f64], t: f64) -> f64 {
+pub(crate) fn derivative_of_chain(input: f64, chain: &[f64], t: f64) -> f64 {
+    // Σ_k (−1)^k C(r, k) w_k / T^r, the binomial coefficients built up term by term.
     let r = chain.len();
-    (0..=r)
-        .map(|k| {
-            let w = if k == 0 { input } else { chain[k - 1] };
-            let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
-            sign * binomial(r, k) * w
-        })
-        .sum::<f64>()
-        / t.powi(r as i32)
+    let (mut sum, mut coefficient, mut scale) = (input, 1.0, 1.0);
+    for (k, w) in chain.iter().enumerate() {
+        coefficient = -coefficient * (r - k) as f64 / (k + 1) as f64;
+        sum += coefficient * w;
+        scale *= t;
+    }
+    sum / scale
 }
 
 fn chain_derivative(input: f64, chain: &[f64], t: f64, out: &mut [f64]) {
@@ -347,11 +343,9 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         }
     }
 
-    fn fields(&self, z: &[f64]) -> Fields {
-        Fields {
-            f: self.model.f(z),
-            g: self.model.g(z, 0),
-        }
+    fn fields_into(&self, z: &[f64], out: &mut Fields) {
+        out.f = self.model.f(z);
+        out.g = self.model.g(z, 0);
     }
 
     fn clamp(&self, u: f64) -> f64 {
@@ -363,25 +357,32 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     }
 
     fn signals(&self, s: &[f64], setpoint: f64, y: f64) -> NonlinearOutputs {
-        self.evaluate(s, setpoint, y).0
+        self.evaluate(s, setpoint, y, &mut Default::default()).0
     }
 
-    /// The signals at `s`, the observer's v̂ (0 while the observer does not run) and the
-    /// vector fields at the two model states (at z_o only while the observer runs).
-    fn evaluate(&self, s: &[f64], setpoint: f64, y: f64) -> (NonlinearOutputs, f64, [Fields; 2]) {
+    /// The signals at `s` and the observer's v̂ (0 while the observer does not run); the
+    /// vector fields at the two model states into `fields` (at z_o only while the observer
+    /// runs; written in place, as returning them would copy them on every evaluation).
+    fn evaluate(
+        &self,
+        s: &[f64],
+        setpoint: f64,
+        y: f64,
+        fields: &mut [Fields; 2],
+    ) -> (NonlinearOutputs, f64) {
         let (n, r) = self.parts();
         let zc = &s[..n];
-        let y_model = self.model.h(zc)[0];
+        let y_model = self.model.output(zc, 0);
         let e = setpoint - y + y_model;
         let ef = derivative_of_chain(e, &s[n..n + r], self.design.lambda);
-        let at_c = self.fields(zc);
-        let u_c = self.inverse_at(zc, &at_c, ef);
-        let mut at_o = Fields::default();
+        let [at_c, at_o] = fields;
+        self.fields_into(zc, at_c);
+        let u_c = self.inverse_at(zc, at_c, ef);
         let (d_hat, v_hat) = if self.observer_live {
             let zo = &s[n + r..2 * n + r];
             let yd = derivative_of_chain(y, &s[2 * n + r..2 * n + 2 * r], self.design.tau);
-            at_o = self.fields(zo);
-            let v_hat = self.inverse_at(zo, &at_o, yd);
+            self.fields_into(zo, at_o);
+            let v_hat = self.inverse_at(zo, at_o, yd);
             let d_hat = if self.design.dob {
                 v_hat - s[2 * n + 3 * r - 1]
             } else {
@@ -397,13 +398,15 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
             d_hat,
             y_model,
         };
-        (out, v_hat, [at_c, at_o])
+        (out, v_hat)
     }
 
     /// The ODE's right-hand side at `s` for `setpoint` and `y`, `tau` into the step of `drive`.
     fn field(&self, s: &[f64], setpoint: f64, y: f64, tau: f64, drive: Drive, ds: &mut [f64]) {
         let (n, r) = self.parts();
-        let (out, v_hat, [at_c, at_o]) = self.evaluate(s, setpoint, y);
+        let mut fields: [Fields; 2] = Default::default();
+        let (out, v_hat) = self.evaluate(s, setpoint, y, &mut fields);
+        let [at_c, at_o] = &fields;
         let (applied, u_c, d_hat, tracking) = match drive {
             Drive::Own => (out.u, out.u_c, out.d_hat, false),
             Drive::Applied { u, du } => (self.clamp(u + du * tau), out.u_c, out.d_hat, true),

@@ -41,6 +41,11 @@ pub trait ControlAffine {
     fn g<T: Scalar>(&self, x: &[T], j: usize) -> Values<T>;
     /// The outputs h(x), p values.
     fn h<T: Scalar>(&self, x: &[T]) -> Values<T>;
+    /// Output `i` alone, h_i(x): the Lie derivatives need one output at a time, and models
+    /// whose outputs are cheap return it without building the whole vector.
+    fn output<T: Scalar>(&self, x: &[T], i: usize) -> T {
+        self.h(x)[i]
+    }
 
     /// ẋ for state `x` and inputs `v` (plain numbers).
     fn derivative(&self, x: &[f64], v: &[f64]) -> Values<f64> {

@@ -37,6 +37,9 @@ impl ControlAffine for TestProblemC {
     fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
         smallvec::smallvec![x[1]]
     }
+    fn output<T: Scalar>(&self, x: &[T], _i: usize) -> T {
+        x[1]
+    }
 }
 
 /// The dimensionless CSTR [Henson1997] of §7.4.2 with the parameter B of §7.4.2.3 and §9.4:
@@ -104,6 +107,9 @@ impl ControlAffine for Cstr {
     }
     fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
         smallvec::smallvec![x[1]]
+    }
+    fn output<T: Scalar>(&self, x: &[T], _i: usize) -> T {
+        x[1]
     }
 }
 
@@ -183,6 +189,9 @@ impl ControlAffine for Fermenter {
     fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
         smallvec::smallvec![x[1]]
     }
+    fn output<T: Scalar>(&self, x: &[T], _i: usize) -> T {
+        x[1]
+    }
 }
 
 /// The quadruple tank [Johansson2000] of §10.3 (minimum-phase setting, Table 10.3.2):
@@ -257,5 +266,8 @@ impl ControlAffine for QuadrupleTank {
     }
     fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
         smallvec::smallvec![x[0] * c::<T>(self.sensor), x[1] * c::<T>(self.sensor)]
+    }
+    fn output<T: Scalar>(&self, x: &[T], i: usize) -> T {
+        x[i] * c::<T>(self.sensor)
     }
 }
