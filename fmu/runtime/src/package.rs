@@ -76,7 +76,10 @@ pub fn package_model<M: Model>(
     Ok(target)
 }
 
-/// Writes a zip archive with the given entries (name, content).
+/// Writes a zip archive with the given entries (name, content). Binaries are stored, the
+/// rest deflated: inflating a shared library of a few MB costs every importer tens of
+/// milliseconds per load, more than the whole closed loop of a short case, while the archive
+/// only grows by the library's compressed size saved.
 pub fn write_archive(target: &Path, entries: &[(String, Vec<u8>)]) -> Result<(), PackageError> {
     let zip_err = |source| PackageError::Zip {
         path: target.to_path_buf(),
@@ -88,11 +91,15 @@ pub fn write_archive(target: &Path, entries: &[(String, Vec<u8>)]) -> Result<(),
     };
     let file = std::fs::File::create(target).map_err(io_err)?;
     let mut zip = zip::ZipWriter::new(file);
-    let options = zip::write::SimpleFileOptions::default()
-        .compression_method(zip::CompressionMethod::Deflated)
-        .unix_permissions(0o644);
+    let options = zip::write::SimpleFileOptions::default().unix_permissions(0o644);
     for (name, content) in entries {
-        zip.start_file(name.as_str(), options).map_err(zip_err)?;
+        let method = if name.starts_with("binaries/") {
+            zip::CompressionMethod::Stored
+        } else {
+            zip::CompressionMethod::Deflated
+        };
+        zip.start_file(name.as_str(), options.compression_method(method))
+            .map_err(zip_err)?;
         zip.write_all(content).map_err(io_err)?;
     }
     zip.finish().map_err(zip_err)?;
