@@ -129,6 +129,47 @@ impl Fields {
     }
 }
 
+/// The evaluation behind the last outputs, kept for the next step: a master reads the
+/// outputs at a communication point and then steps from the same state with the same inputs,
+/// so the step's first stage needs exactly this evaluation.
+#[derive(Debug, Clone, Default)]
+struct Kept {
+    valid: bool,
+    state: Vec<f64>,
+    setpoint: f64,
+    y: f64,
+    observer_live: bool,
+    design: Option<NonlinearMaadcDesign>,
+    out: NonlinearOutputs,
+    v_hat: f64,
+    fields: [Fields; 2],
+}
+
+impl Kept {
+    /// Whether this is the evaluation at `s`, `setpoint`, `y` for `design` and the observer
+    /// running or not (every argument compared bit for bit).
+    fn matches(
+        &self,
+        s: &[f64],
+        setpoint: f64,
+        y: f64,
+        observer_live: bool,
+        design: &NonlinearMaadcDesign,
+    ) -> bool {
+        self.valid
+            && self.observer_live == observer_live
+            && self.setpoint.to_bits() == setpoint.to_bits()
+            && self.y.to_bits() == y.to_bits()
+            && self.design.as_ref() == Some(design)
+            && self.state.len() == s.len()
+            && self
+                .state
+                .iter()
+                .zip(s)
+                .all(|(a, b)| a.to_bits() == b.to_bits())
+    }
+}
+
 /// A running nonlinear IMC or MAADC for model `M`.
 #[derive(Debug, Clone)]
 pub struct NonlinearMaadc<M> {
@@ -146,6 +187,8 @@ pub struct NonlinearMaadc<M> {
     atol: f64,
     integrator: Integrator,
     last: Stats,
+    /// The evaluation of the last [`NonlinearMaadc::outputs`].
+    kept: std::cell::RefCell<Kept>,
 }
 
 /// Effort of the last step (for benchmarks and budget reports).
@@ -306,6 +349,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
             rtol: tol.rtol,
             atol: tol.atol,
             integrator: Integrator::default(),
+            kept: Default::default(),
             last: Stats::default(),
         })
     }
@@ -404,9 +448,15 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     /// The ODE's right-hand side at `s` for `setpoint` and `y`, `tau` into the step of `drive`.
     fn field(&self, s: &[f64], setpoint: f64, y: f64, tau: f64, drive: Drive, ds: &mut [f64]) {
         let (n, r) = self.parts();
+        let kept = self.kept.borrow();
+        let reuse = tau == 0.0 && kept.matches(s, setpoint, y, self.observer_live, &self.design);
         let mut fields: [Fields; 2] = Default::default();
-        let (out, v_hat) = self.evaluate(s, setpoint, y, &mut fields);
-        let [at_c, at_o] = &fields;
+        let (out, v_hat) = if reuse {
+            (kept.out, kept.v_hat)
+        } else {
+            self.evaluate(s, setpoint, y, &mut fields)
+        };
+        let [at_c, at_o] = if reuse { &kept.fields } else { &fields };
         let (applied, u_c, d_hat, tracking) = match drive {
             Drive::Own => (out.u, out.u_c, out.d_hat, false),
             Drive::Applied { u, du } => (self.clamp(u + du * tau), out.u_c, out.d_hat, true),
@@ -586,7 +636,16 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     /// `y` (the filters are put at rest on them first if this is the first instant).
     pub fn outputs(&self, setpoint: f64, y: f64) -> NonlinearOutputs {
         if self.started {
-            self.signals(&self.state, setpoint, y)
+            let mut kept = self.kept.borrow_mut();
+            let kept = &mut *kept;
+            let (out, v_hat) = self.evaluate(&self.state, setpoint, y, &mut kept.fields);
+            kept.state.clear();
+            kept.state.extend_from_slice(&self.state);
+            (kept.setpoint, kept.y, kept.out, kept.v_hat) = (setpoint, y, out, v_hat);
+            kept.observer_live = self.observer_live;
+            kept.design = Some(self.design);
+            kept.valid = true;
+            out
         } else {
             let mut c = self.clone();
             c.start(setpoint, y);

@@ -570,6 +570,20 @@ impl NonlinearSpecController {
         )
     }
 
+    fn is_maadc(&self) -> bool {
+        matches!(self.state.runtime, Runtime::Maadc(_))
+    }
+
+    /// [`Self::signals`] for the observers; nothing for the MAADC, which reads its inputs
+    /// itself.
+    fn observer_signals(&self, values: &Values) -> (Small, Small, Small) {
+        if self.is_maadc() {
+            Default::default()
+        } else {
+            self.signals(values)
+        }
+    }
+
     fn slopes(&self, values: &Values) -> (Small, Small, Small) {
         let read = |base: u32, n: usize| (0..n as u32).map(|k| values.slope(base + k)).collect();
         let states = if self.measured_states() {
@@ -805,7 +819,7 @@ impl Model for NonlinearSpecController {
     }
 
     fn calculate_outputs(&mut self, t: f64, values: &mut Values) {
-        let (y, x, u) = self.signals(values);
+        let (y, x, u) = self.observer_signals(values);
         match &mut self.state.runtime {
             Runtime::StateDob(dob, started) => {
                 // Before the first step the filters are taken at rest on the signals present
@@ -908,8 +922,12 @@ impl Model for NonlinearSpecController {
         } else {
             0
         };
-        let (y, x, u) = self.signals(values);
-        let (dy, dx, du) = self.slopes(values);
+        let (y, x, u) = self.observer_signals(values);
+        let (dy, dx, du) = if self.is_maadc() {
+            Default::default()
+        } else {
+            self.slopes(values)
+        };
         let watched: Small = match &mut self.state.runtime {
             Runtime::StateDob(dob, started) => {
                 if dob.estimate(t, &y, &x, &u).is_none() {
