@@ -201,15 +201,15 @@ impl Integrator {
                 let _ = done;
                 field(tau, &self.stage, &mut rest[0]);
             }
+            // The fifth-order solution is the last stage (first same as last: B5 is the
+            // last row of A and B5[6] = 0), so only the error estimate is summed here.
+            self.x5.copy_from_slice(&self.stage);
             let mut err = 0.0;
             for i in 0..n {
-                let mut x5 = 0.0;
                 let mut e = 0.0;
-                for s in 0..7 {
-                    x5 += B5[s] * self.k[s][i];
-                    e += (B5[s] - B4[s]) * self.k[s][i];
+                for (s, d) in ERROR.iter().enumerate() {
+                    e += d * self.k[s][i];
                 }
-                self.x5[i] = self.x[i] + dt * x5;
                 let scale = tol.atol + tol.rtol * self.x[i].abs().max(self.x5[i].abs());
                 err += (dt * e / scale).powi(2);
             }
@@ -249,6 +249,17 @@ impl Integrator {
     }
 }
 
+/// The error estimate's weights B5 − B4.
+const ERROR: [f64; 7] = [
+    B5[0] - B4[0],
+    B5[1] - B4[1],
+    B5[2] - B4[2],
+    B5[3] - B4[3],
+    B5[4] - B4[4],
+    B5[5] - B4[5],
+    B5[6] - B4[6],
+];
+
 /// Stage times as fractions of the internal step.
 const C: [f64; 7] = [0.0, 0.2, 0.3, 0.8, 8.0 / 9.0, 1.0, 1.0];
 
@@ -272,4 +283,40 @@ pub fn integrate<V: AsRef<[f64]>>(
         tol,
     )?;
     Ok(stats.next_step)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_fifth_order_weights_are_the_last_stage_row() {
+        // Integrator::advance takes the fifth-order solution from the last stage.
+        assert_eq!(A[6][..6], B5[..6]);
+        assert_eq!(B5[6], 0.0);
+    }
+
+    #[test]
+    fn a_linear_decay_is_integrated_to_the_tolerance() {
+        let mut x = [1.0, -2.0];
+        let stats = Integrator::default()
+            .advance(
+                |_, x, dx| {
+                    dx[0] = -x[0];
+                    dx[1] = -3.0 * x[1] + x[0];
+                },
+                &mut x,
+                2.0,
+                0.0,
+                &Tolerance::default(),
+            )
+            .unwrap();
+        let e1 = (-2.0f64).exp();
+        // x2 = −2 e^{−3t} + (e^{−t} − e^{−3t})/2.
+        let want = [e1, -2.0 * (-6.0f64).exp() + 0.5 * (e1 - (-6.0f64).exp())];
+        for (got, want) in x.iter().zip(want) {
+            assert!((got - want).abs() < 1e-9, "{got} vs {want}");
+        }
+        assert!(stats.accepted > 10 && stats.rejected < stats.accepted);
+    }
 }
