@@ -347,6 +347,10 @@ struct History {
     /// Where the last lookup landed (lookups move forward with time, a little back within
     /// a step): the next search starts there.
     cursor: std::cell::Cell<usize>,
+    /// The last interpolation window (first and last sample) and its Lagrange denominators
+    /// 1/Π_{b≠a}(t_a − t_b): lookups within a step share the window, and sample times never
+    /// change once recorded.
+    window: std::cell::Cell<(usize, usize, [f64; 4])>,
 }
 
 impl History {
@@ -409,12 +413,24 @@ impl History {
         let lo = j.saturating_sub(1).max(p0);
         let hi = (lo + 3).min(p1);
         let lo = hi.saturating_sub(3).max(p0);
+        let (w_lo, w_hi, mut inverse) = self.window.get();
+        if (w_lo, w_hi) != (lo, hi) || w_hi == 0 {
+            for (c, a) in inverse.iter_mut().zip(lo..=hi) {
+                let denominator: f64 = (lo..=hi)
+                    .filter(|b| *b != a)
+                    .map(|b| self.times[a] - self.times[b])
+                    .product();
+                *c = 1.0 / denominator;
+            }
+            self.window.set((lo, hi, inverse));
+        }
         let mut weights = [0.0; 4];
-        for (w, a) in weights.iter_mut().zip(lo..=hi) {
-            *w = (lo..=hi)
-                .filter(|b| *b != a)
-                .map(|b| (s - self.times[b]) / (self.times[a] - self.times[b]))
-                .product();
+        for ((w, c), a) in weights.iter_mut().zip(&inverse).zip(lo..=hi) {
+            *w = c
+                * (lo..=hi)
+                    .filter(|b| *b != a)
+                    .map(|b| s - self.times[b])
+                    .product::<f64>();
         }
         for (ch, o) in out.iter_mut().enumerate() {
             *o = (lo..=hi)
