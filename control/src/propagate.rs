@@ -260,31 +260,43 @@ impl Discretizer {
         debug_assert_eq!(m, self.inputs());
         let pos = self.entry(dt, slope.is_some());
         let e = &self.entries[pos];
-        for (i, out) in work[..n].iter_mut().enumerate() {
-            let mut acc = match &e.phi_sparse {
-                Some(sparse) => sparse.dot(i, x),
-                None => e.phi[i * n..(i + 1) * n]
-                    .iter()
-                    .zip(x.iter())
-                    .map(|(p, xj)| p * xj)
-                    .sum(),
-            };
-            acc += match &e.gamma0_sparse {
-                Some(sparse) => sparse.dot(i, w),
-                None => e.gamma0[i * m..(i + 1) * m]
-                    .iter()
-                    .zip(w)
-                    .map(|(g, wk)| g * wk)
-                    .sum::<f64>(),
-            };
-            if let (Some(s), Some(g1)) = (slope, &e.gamma1) {
-                for (g, sk) in g1[i * m..(i + 1) * m].iter().zip(s) {
-                    acc += g * sk;
+        // Φx, then + Γ₀w, then + Γ₁ṡ term by term: each matrix's form is decided once, not
+        // per row.
+        let out = &mut work[..n];
+        match &e.phi_sparse {
+            Some(sparse) => {
+                for (i, o) in out.iter_mut().enumerate() {
+                    *o = sparse.dot(i, x);
                 }
             }
-            *out = acc;
+            None => {
+                for (o, row) in out.iter_mut().zip(e.phi.chunks_exact(n)) {
+                    *o = row.iter().zip(x.iter()).map(|(p, xj)| p * xj).sum();
+                }
+            }
         }
-        x.copy_from_slice(&work[..n]);
+        if m > 0 {
+            match &e.gamma0_sparse {
+                Some(sparse) => {
+                    for (i, o) in out.iter_mut().enumerate() {
+                        *o += sparse.dot(i, w);
+                    }
+                }
+                None => {
+                    for (o, row) in out.iter_mut().zip(e.gamma0.chunks_exact(m)) {
+                        *o += row.iter().zip(w).map(|(g, wk)| g * wk).sum::<f64>();
+                    }
+                }
+            }
+            if let (Some(s), Some(g1)) = (slope, &e.gamma1) {
+                for (o, row) in out.iter_mut().zip(g1.chunks_exact(m)) {
+                    for (g, sk) in row.iter().zip(s) {
+                        *o += g * sk;
+                    }
+                }
+            }
+        }
+        x.copy_from_slice(out);
     }
 
     /// Replaces the matrices (a retuned design of the same dimensions) and empties the cache.
