@@ -270,4 +270,8 @@ impl ControlAffine for Builtin {
     fn output<T: Scalar>(&self, x: &[T], i: usize) -> T {
         dispatch!(self, m => m.output(x, i))
     }
+    fn derivative(&self, x: &[f64], v: &[f64]) -> Values<f64> {
+        // One dispatch, and f and g of the model compiled together.
+        dispatch!(self, m => m.derivative(x, v))
+    }
 }
