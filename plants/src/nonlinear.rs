@@ -14,7 +14,7 @@
 //! at its initial state; beyond that the step returns fmi2Discard with the model unchanged.
 
 use quell_control::nonlinear::builtin::Builtin;
-use quell_control::nonlinear::integrate::{IntegrationError, Integrator, Tolerance};
+use quell_control::nonlinear::integrate::{Budget, IntegrationError, Integrator, Tolerance};
 use quell_control::nonlinear::lie::{lie_f, lie_g_lie_f};
 use quell_control::nonlinear::ControlAffine;
 use quell_control::persist::{Persist, PersistError, Reader};
@@ -25,8 +25,7 @@ use quell_spec::Spec;
 /// The spec of a nonlinear plant FMU.
 pub type NonlinearPlantSpec = Spec<NonlinearPlantBody>;
 
-/// Most internal integrator steps one communication step may take.
-pub const MAX_BUDGET: usize = 100_000;
+pub use quell_control::nonlinear::integrate::MAX_BUDGET;
 
 mod vr {
     pub const INPUT: u32 = 0;
@@ -176,7 +175,8 @@ impl Persist for State {
 pub struct NonlinearPlant {
     model: Builtin,
     state: State,
-    rtol: f64,
+    /// The relative tolerance and the internal-step budget it gives.
+    budget: Budget,
     atol: f64,
     /// The model's fastest time scale at its initial state, for the effort budget.
     time_scale: f64,
@@ -275,7 +275,7 @@ impl Model for NonlinearPlant {
             time_scale: fastest_time_scale(&model, &x),
             model,
             state: State { x, suggestion: 0.0 },
-            rtol,
+            budget: Budget::new(rtol),
             atol,
             integrator: Integrator::default(),
             v: vec![0.0; m],
@@ -327,17 +327,16 @@ impl Model for NonlinearPlant {
         } else {
             h
         };
-        let need = 1000.0 + 10.0 * (h / scale) * self.rtol.powf(-0.2);
-        if !(need.is_finite() && need <= MAX_BUDGET as f64) {
+        let Some(max_steps) = self.budget.steps(h, scale) else {
             return Ok(Step::Discard(format!(
                 "a step of {h} s is more than {MAX_BUDGET} internal steps at the model's fastest time scale {scale} s and rtol = {}; use a smaller communication step",
-                self.rtol
+                self.budget.rtol()
             )));
-        }
+        };
         let tol = Tolerance {
-            rtol: self.rtol,
+            rtol: self.budget.rtol(),
             atol: self.atol,
-            max_steps: need.ceil() as usize,
+            max_steps,
         };
         let (model, v, dv) = (&self.model, &self.v, &self.dv);
         let ramp = dv.iter().any(|s| *s != 0.0);

@@ -249,6 +249,39 @@ impl Integrator {
     }
 }
 
+/// Most internal steps one communication step of a nonlinear FMU may take.
+pub const MAX_BUDGET: usize = 100_000;
+
+/// The internal-step budget of a nonlinear FMU's steps at one relative tolerance: an advance
+/// over h of dynamics whose fastest time scale is τ may take 1000 + 10·(h/τ)·rtol^(−1/5)
+/// internal steps (the DP5 step at rtol is about τ·rtol^(1/5)). rtol^(−1/5) is computed once.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Budget {
+    rtol: f64,
+    root: f64,
+}
+
+impl Budget {
+    /// The budget at relative tolerance `rtol`.
+    pub fn new(rtol: f64) -> Self {
+        Self {
+            rtol,
+            root: rtol.powf(-0.2),
+        }
+    }
+
+    /// The relative tolerance.
+    pub fn rtol(&self) -> f64 {
+        self.rtol
+    }
+
+    /// The steps allowed over `h` at time scale `scale`; None beyond [`MAX_BUDGET`].
+    pub fn steps(&self, h: f64, scale: f64) -> Option<usize> {
+        let need = 1000.0 + 10.0 * (h / scale) * self.root;
+        (need.is_finite() && need <= MAX_BUDGET as f64).then_some(need.ceil() as usize)
+    }
+}
+
 /// The error estimate's weights B5 − B4.
 const ERROR: [f64; 7] = [
     B5[0] - B4[0],

@@ -30,7 +30,7 @@ use quell_control::limits::{Limiter, Limits};
 use quell_control::nonlinear::builtin::Builtin;
 use quell_control::nonlinear::chen::ChenObserver;
 use quell_control::nonlinear::dob::{ObserverDob, StateDob};
-use quell_control::nonlinear::integrate::{IntegrationError, Tolerance};
+use quell_control::nonlinear::integrate::{Budget, IntegrationError, Tolerance};
 use quell_control::nonlinear::lie::Region;
 use quell_control::nonlinear::maadc::{Drive, NonlinearMaadc, NonlinearMaadcDesign};
 use quell_control::nonlinear::ControlAffine;
@@ -43,15 +43,7 @@ use quell_spec::Spec;
 /// The spec of a nonlinear controller FMU.
 pub type NonlinearControllerSpec = Spec<NonlinearController>;
 
-/// Most internal integrator steps one communication step may take.
-pub const MAX_BUDGET: usize = 100_000;
-
-/// The internal-step budget of a step of length `h` for a design whose fastest time scale is
-/// `scale`, at relative tolerance `rtol`; None when it exceeds [`MAX_BUDGET`].
-pub fn budget(h: f64, scale: f64, rtol: f64) -> Option<usize> {
-    let need = 1000.0 + 10.0 * (h / scale) * rtol.powf(-0.2);
-    (need.is_finite() && need <= MAX_BUDGET as f64).then_some(need.ceil() as usize)
-}
+pub use quell_control::nonlinear::integrate::MAX_BUDGET;
 
 mod vr {
     pub const INPUT: u32 = 0;
@@ -544,7 +536,8 @@ pub struct NonlinearSpecController {
     states: usize,
     region: Region,
     names: Vec<String>,
-    rtol: f64,
+    /// The internal-step budget at the integrator's relative tolerance.
+    budget: Budget,
 }
 
 /// A handful of signal values, without allocating.
@@ -814,7 +807,7 @@ impl Model for NonlinearSpecController {
             states: model.states().len(),
             region: body.region(),
             names: model.states(),
-            rtol,
+            budget: Budget::new(rtol),
         })
     }
 
@@ -910,12 +903,12 @@ impl Model for NonlinearSpecController {
         let scale = self.time_scale();
         let sampled = matches!(&self.state.runtime, Runtime::Maadc(m) if m.clock.is_some());
         let allowed = if scale.is_finite() && !sampled {
-            match budget(h, scale, self.rtol) {
+            match self.budget.steps(h, scale) {
                 Some(b) => b,
                 None => {
                     return Ok(Step::Discard(format!(
                         "a step of {h} s is more than {MAX_BUDGET} internal steps at the model's fastest time scale {scale} s and rtol = {}; use a smaller communication step",
-                        self.rtol
+                        self.budget.rtol()
                     )))
                 }
             }
@@ -964,10 +957,10 @@ impl Model for NonlinearSpecController {
                     Some(clock) => {
                         clock.check_step(t + h)?;
                         let period = clock.period();
-                        let Some(allowed) = budget(period, scale, self.rtol) else {
+                        let Some(allowed) = self.budget.steps(period, scale) else {
                             return Ok(Step::Discard(format!(
                                 "a sample period of {period} s is more than {MAX_BUDGET} internal steps at the model's fastest time scale {scale} s and rtol = {}; use a shorter sample period",
-                                self.rtol
+                                self.budget.rtol()
                             )));
                         };
                         // A step over several samples is taken on a copy, so that a failure
