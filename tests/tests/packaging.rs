@@ -46,6 +46,23 @@ fn archives_hold_description_binary_and_documentation() {
 }
 
 #[test]
+fn binaries_are_stored_and_the_rest_deflated() {
+    // Inflating the library cost every load about 20 ms; see quell_fmu::package::write_archive.
+    let file = std::fs::File::open(fmu_dir().join("FopdtImcMdob.fmu")).unwrap();
+    let mut zip = zip::ZipArchive::new(file).unwrap();
+    for i in 0..zip.len() {
+        let entry = zip.by_index(i).unwrap();
+        let name = entry.name().unwrap().to_string();
+        let want = if name.starts_with("binaries/") {
+            zip::CompressionMethod::Stored
+        } else {
+            zip::CompressionMethod::Deflated
+        };
+        assert_eq!(entry.compression(), want, "{name}");
+    }
+}
+
+#[test]
 fn the_description_is_the_declaration_and_is_valid() {
     let c = controller();
     assert!(c.problems.is_empty(), "{:?}", c.problems);
