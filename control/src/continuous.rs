@@ -350,7 +350,7 @@ struct History {
     /// The last interpolation window (first and last sample) and its Lagrange denominators
     /// 1/Π_{b≠a}(t_a − t_b): lookups within a step share the window, and sample times never
     /// change once recorded.
-    window: std::cell::Cell<(usize, usize, [f64; 4])>,
+    window: std::cell::Cell<Option<(usize, usize, [f64; 4])>>,
 }
 
 impl History {
@@ -413,17 +413,21 @@ impl History {
         let lo = j.saturating_sub(1).max(p0);
         let hi = (lo + 3).min(p1);
         let lo = hi.saturating_sub(3).max(p0);
-        let (w_lo, w_hi, mut inverse) = self.window.get();
-        if (w_lo, w_hi) != (lo, hi) || w_hi == 0 {
-            for (c, a) in inverse.iter_mut().zip(lo..=hi) {
-                let denominator: f64 = (lo..=hi)
-                    .filter(|b| *b != a)
-                    .map(|b| self.times[a] - self.times[b])
-                    .product();
-                *c = 1.0 / denominator;
+        let inverse = match self.window.get() {
+            Some((w_lo, w_hi, inverse)) if (w_lo, w_hi) == (lo, hi) => inverse,
+            _ => {
+                let mut inverse = [0.0; 4];
+                for (c, a) in inverse.iter_mut().zip(lo..=hi) {
+                    let denominator: f64 = (lo..=hi)
+                        .filter(|b| *b != a)
+                        .map(|b| self.times[a] - self.times[b])
+                        .product();
+                    *c = 1.0 / denominator;
+                }
+                self.window.set(Some((lo, hi, inverse)));
+                inverse
             }
-            self.window.set((lo, hi, inverse));
-        }
+        };
         let mut weights = [0.0; 4];
         for ((w, c), a) in weights.iter_mut().zip(&inverse).zip(lo..=hi) {
             *w = c

@@ -328,14 +328,10 @@ impl<M: ControlAffine + Clone> ObserverDob<M> {
         })
     }
 
-    fn chain_output_derivative(&self, input: f64, chain: &[f64]) -> f64 {
-        super::maadc::derivative_of_chain(input, chain, self.tau)
-    }
-
     fn v_hat(&self, s: &[f64], y: f64) -> f64 {
         let (n, r) = (self.n, self.relative_degree);
         let z = &s[..n];
-        let yd = self.chain_output_derivative(y, &s[n..n + r]);
+        let yd = super::maadc::derivative_of_chain(y, &s[n..n + r], self.tau);
         (yd - lie_f(&self.model, z, 0, r)) / super::lie::lie_g_lie_f(&self.model, z, 0, 0, r - 1)
     }
 

@@ -134,11 +134,11 @@ impl Fields {
 /// so the step's first stage needs exactly this evaluation.
 #[derive(Debug, Clone, Default)]
 struct Kept {
-    valid: bool,
     state: Vec<f64>,
     setpoint: f64,
     y: f64,
     observer_live: bool,
+    /// None until the first outputs: nothing kept yet.
     design: Option<NonlinearMaadcDesign>,
     out: NonlinearOutputs,
     v_hat: f64,
@@ -156,8 +156,7 @@ impl Kept {
         observer_live: bool,
         design: &NonlinearMaadcDesign,
     ) -> bool {
-        self.valid
-            && self.observer_live == observer_live
+        self.observer_live == observer_live
             && self.setpoint.to_bits() == setpoint.to_bits()
             && self.y.to_bits() == y.to_bits()
             && self.design.as_ref() == Some(design)
@@ -644,7 +643,6 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
             (kept.setpoint, kept.y, kept.out, kept.v_hat) = (setpoint, y, out, v_hat);
             kept.observer_live = self.observer_live;
             kept.design = Some(self.design);
-            kept.valid = true;
             out
         } else {
             let mut c = self.clone();
