@@ -85,18 +85,29 @@ impl Lookup {
         Ok(())
     }
 
+    /// The slot of `vr`, or `usize::MAX` when none (so that one bounds check of the value
+    /// vector covers both the lookup and the access). The dense table is never longer than
+    /// [`DENSE_LIMIT`], so a reference past its end is either sparse or undeclared.
+    #[inline]
+    fn raw_slot(&self, vr: u32) -> usize {
+        match self.dense.get(vr as usize) {
+            Some(&s) => (s as usize).wrapping_sub(1),
+            None => self.sparse_slot(vr),
+        }
+    }
+
+    #[cold]
+    fn sparse_slot(&self, vr: u32) -> usize {
+        self.sparse
+            .binary_search_by_key(&vr, |(v, _)| *v)
+            .map_or(usize::MAX, |i| self.sparse[i].1 as usize)
+    }
+
     #[inline]
     fn slot(&self, vr: u32) -> Option<usize> {
-        if vr < DENSE_LIMIT {
-            match self.dense.get(vr as usize) {
-                Some(&s) if s != 0 => Some(s as usize - 1),
-                _ => None,
-            }
-        } else {
-            self.sparse
-                .binary_search_by_key(&vr, |(v, _)| *v)
-                .ok()
-                .map(|i| self.sparse[i].1 as usize)
+        match self.dense.get(vr as usize) {
+            Some(&s) => (s as usize).checked_sub(1),
+            None => Some(self.sparse_slot(vr)).filter(|s| *s != usize::MAX),
         }
     }
 
@@ -116,6 +127,12 @@ impl Index {
     #[inline]
     pub fn slot(&self, access: Access, vr: u32) -> Option<usize> {
         self.lookups[access.index()].slot(vr)
+    }
+
+    /// As [`Index::slot`], `usize::MAX` for none.
+    #[inline]
+    fn raw_slot(&self, access: Access, vr: u32) -> usize {
+        self.lookups[access.index()].raw_slot(vr)
     }
 
     /// The declaration index of `slot` of `access`.
@@ -285,6 +302,14 @@ impl Layout {
     }
 }
 
+/// A model read or wrote a variable it does not declare: a defect of the model, caught at the
+/// FMI boundary like any panic.
+#[cold]
+#[inline(never)]
+fn undeclared(access: Access, vr: u32) -> ! {
+    panic!("model uses undeclared {} vr {vr}", access.name())
+}
+
 /// Current values of all variables. Models read inputs and parameters and write outputs.
 #[derive(Debug, Clone)]
 pub struct Values {
@@ -314,23 +339,28 @@ impl PartialEq for Values {
 impl Values {
     #[inline]
     fn slot(&self, access: Access, vr: u32) -> usize {
-        match self.index.slot(access, vr) {
-            Some(s) => s,
-            None => panic!("model uses undeclared {} vr {vr}", access.name()),
+        match self.index.raw_slot(access, vr) {
+            usize::MAX => undeclared(access, vr),
+            s => s,
         }
     }
 
     /// Real value of `vr`.
     #[inline]
     pub fn real(&self, vr: u32) -> f64 {
-        self.reals[self.slot(Access::Real, vr)]
+        match self.reals.get(self.index.raw_slot(Access::Real, vr)) {
+            Some(x) => *x,
+            None => undeclared(Access::Real, vr),
+        }
     }
 
     /// Sets Real `vr`.
     #[inline]
     pub fn set_real(&mut self, vr: u32, value: f64) {
-        let slot = self.slot(Access::Real, vr);
-        self.reals[slot] = value;
+        match self.reals.get_mut(self.index.raw_slot(Access::Real, vr)) {
+            Some(x) => *x = value,
+            None => undeclared(Access::Real, vr),
+        }
     }
 
     /// The slope of Real input `vr` over the coming step (0 unless the master set one).
@@ -383,7 +413,10 @@ impl Values {
     /// Boolean value of `vr`.
     #[inline]
     pub fn boolean(&self, vr: u32) -> bool {
-        self.booleans[self.slot(Access::Boolean, vr)]
+        match self.booleans.get(self.index.raw_slot(Access::Boolean, vr)) {
+            Some(b) => *b,
+            None => undeclared(Access::Boolean, vr),
+        }
     }
 
     /// Sets Boolean `vr`.
