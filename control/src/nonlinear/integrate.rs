@@ -188,31 +188,22 @@ impl Integrator {
                 proposed = dt;
                 dt = h - t;
             }
-            for (s, row) in A.iter().enumerate().skip(1) {
-                for i in 0..n {
-                    let mut acc = 0.0;
-                    for (ks, a) in self.k[..s].iter().zip(row) {
-                        acc += a * ks[i];
-                    }
-                    self.stage[i] = self.x[i] + dt * acc;
+            for (s, c) in C.iter().enumerate().skip(1) {
+                match s {
+                    1 => stage_state::<1>(&self.k, &self.x, dt, &mut self.stage),
+                    2 => stage_state::<2>(&self.k, &self.x, dt, &mut self.stage),
+                    3 => stage_state::<3>(&self.k, &self.x, dt, &mut self.stage),
+                    4 => stage_state::<4>(&self.k, &self.x, dt, &mut self.stage),
+                    5 => stage_state::<5>(&self.k, &self.x, dt, &mut self.stage),
+                    _ => stage_state::<6>(&self.k, &self.x, dt, &mut self.stage),
                 }
-                let tau = t + dt * C[s];
-                let (done, rest) = self.k.split_at_mut(s);
-                let _ = done;
-                field(tau, &self.stage, &mut rest[0]);
+                let tau = t + dt * c;
+                field(tau, &self.stage, &mut self.k[s]);
             }
             // The fifth-order solution is the last stage (first same as last: B5 is the
             // last row of A and B5[6] = 0), so only the error estimate is summed here.
             self.x5.copy_from_slice(&self.stage);
-            let mut err = 0.0;
-            for i in 0..n {
-                let mut e = 0.0;
-                for (s, d) in ERROR.iter().enumerate() {
-                    e += d * self.k[s][i];
-                }
-                let scale = tol.atol + tol.rtol * self.x[i].abs().max(self.x5[i].abs());
-                err += (dt * e / scale).powi(2);
-            }
+            let err = error_sum(&self.k, &self.x, &self.x5, dt, tol);
             let err = (err / n.max(1) as f64).sqrt();
             if !err.is_finite() || !finite(&self.x5) {
                 stats.rejected += 1;
@@ -228,8 +219,9 @@ impl Integrator {
             if err <= 1.0 {
                 t = if last { h } else { t + dt };
                 std::mem::swap(&mut self.x, &mut self.x5);
-                let (first, rest) = self.k.split_at_mut(1);
-                first[0].copy_from_slice(&rest[5]);
+                // First same as last: the last stage's derivative starts the next step (the
+                // old first stage's buffer is rewritten before it is read again).
+                self.k.swap(0, 6);
                 stats.accepted += 1;
                 stats.last_step = dt;
                 let grow = if err == 0.0 {
@@ -292,6 +284,41 @@ const ERROR: [f64; 7] = [
     B5[5] - B4[5],
     B5[6] - B4[6],
 ];
+
+/// The state at stage `S`: x + dt·Σ_{j<S} A[S][j]·k_j per component, the terms summed in
+/// stage order from zero (`S` fixed at compile time, so the coefficients are constants and
+/// the loop over stages unrolls).
+fn stage_state<const S: usize>(k: &[Vec<f64>; 7], x: &[f64], dt: f64, out: &mut [f64]) {
+    let n = out.len();
+    let row = &A[S];
+    let ks: [&[f64]; S] = std::array::from_fn(|j| &k[j][..n]);
+    let x = &x[..n];
+    for i in 0..n {
+        let mut acc = 0.0;
+        for j in 0..S {
+            acc += row[j] * ks[j][i];
+        }
+        out[i] = x[i] + dt * acc;
+    }
+}
+
+/// Σ_i (dt·e_i / scale_i)² with e = Σ_s ERROR[s]·k_s (summed in stage order from zero) and
+/// scale_i = atol + rtol·max(|x_i|, |x5_i|).
+fn error_sum(k: &[Vec<f64>; 7], x: &[f64], x5: &[f64], dt: f64, tol: &Tolerance) -> f64 {
+    let n = x.len();
+    let ks: [&[f64]; 7] = std::array::from_fn(|j| &k[j][..n]);
+    let x5 = &x5[..n];
+    let mut err = 0.0;
+    for i in 0..n {
+        let mut e = 0.0;
+        for (s, d) in ERROR.iter().enumerate() {
+            e += d * ks[s][i];
+        }
+        let scale = tol.atol + tol.rtol * x[i].abs().max(x5[i].abs());
+        err += (dt * e / scale).powi(2);
+    }
+    err
+}
 
 /// Stage times as fractions of the internal step.
 const C: [f64; 7] = [0.0, 0.2, 0.3, 0.8, 8.0 / 9.0, 1.0, 1.0];
