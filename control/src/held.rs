@@ -61,6 +61,8 @@ struct Work {
     z: Vec<f64>,
     /// Output rates.
     zd: Vec<f64>,
+    /// Whether some slope in `ws` is non-zero.
+    ramp: bool,
     /// Whether `z` holds the outputs for (`t`, `external`).
     cached: bool,
     t: f64,
@@ -152,6 +154,7 @@ impl HeldSystem {
             offsets: Vec::with_capacity(8),
             z: vec![0.0; p],
             zd: vec![0.0; p],
+            ramp: false,
             cached: false,
             t: 0.0,
             external: vec![0.0; external],
@@ -332,12 +335,14 @@ impl HeldSystem {
     /// input ramps.
     fn fill_inputs(&mut self, t: f64, h: f64, at: f64, external: &[f64], slopes: &[f64]) -> bool {
         let e = self.external;
-        let Work { w, ws, .. } = &mut self.work;
+        let Work { w, ws, ramp, .. } = &mut self.work;
+        *ramp = false;
         for k in 0..e {
             let s = slopes.get(k).copied().unwrap_or(0.0);
             w[k] = if s == 0.0 {
                 external[k]
             } else {
+                *ramp = true;
                 external[k] + s * at
             };
             ws[k] = s;
@@ -345,7 +350,7 @@ impl HeldSystem {
         let mut offset = e;
         for line in &self.lines {
             let c = line.channels();
-            line.values_at(
+            *ramp |= line.values_at(
                 t,
                 h,
                 at,
@@ -354,7 +359,7 @@ impl HeldSystem {
             );
             offset += c;
         }
-        ws.iter().any(|s| *s != 0.0)
+        *ramp
     }
 
     /// The outputs at instant `t` for the current `external` inputs (cached: a second call
@@ -436,7 +441,7 @@ impl HeldSystem {
             let at = offsets[i];
             let end = offsets.get(i + 1).copied().unwrap_or(h);
             let ramp = if i == 0 && reuse {
-                self.work.ws.iter().any(|s| *s != 0.0)
+                self.work.ramp
             } else {
                 self.fill_inputs(t, h, at, external, external_slopes)
             };
@@ -555,7 +560,8 @@ impl HeldSystem {
 
     /// Whether every state is finite.
     pub fn is_finite(&self) -> bool {
-        self.x.iter().all(|v| v.is_finite())
+        // 0·v is ±0 for a finite v and NaN otherwise: one sum, no branch per state.
+        self.x.iter().map(|v| 0.0 * v).sum::<f64>() == 0.0
     }
 
     /// The dead-time lines.

@@ -201,12 +201,14 @@ impl DelayLine {
         }
     }
 
-    /// The record in force at `t + at` during the step [t, t + h) (None: the initial values).
-    fn active(&self, t: f64, h: f64, at: f64) -> Option<usize> {
+    /// The record in force at `t + at` during the step [t, t + h) and its offset (None: the
+    /// initial values).
+    fn active(&self, t: f64, h: f64, at: f64) -> Option<(usize, f64)> {
         let mut found = None;
         for i in 0..self.len {
-            if self.offset(i, t, h) <= at {
-                found = Some(i);
+            let o = self.offset(i, t, h);
+            if o <= at {
+                found = Some((i, o));
             } else {
                 break;
             }
@@ -215,29 +217,41 @@ impl DelayLine {
     }
 
     /// Writes the delayed values and slopes at `t + at` during the step [t, t + h) (`at` is 0
-    /// or one of the breakpoints of any line) into `values` and `slopes`.
-    pub fn values_at(&self, t: f64, h: f64, at: f64, values: &mut [f64], slopes: &mut [f64]) {
+    /// or one of the breakpoints of any line) into `values` and `slopes`; returns whether any
+    /// slope is non-zero.
+    pub fn values_at(
+        &self,
+        t: f64,
+        h: f64,
+        at: f64,
+        values: &mut [f64],
+        slopes: &mut [f64],
+    ) -> bool {
         let c = self.channels;
         match self.active(t, h, at) {
             None => {
                 values.copy_from_slice(&self.initial);
                 slopes.fill(0.0);
+                false
             }
-            Some(i) => {
+            Some((i, offset)) => {
                 let s = self.slot(i);
-                let elapsed = at - self.offset(i, t, h);
+                let elapsed = at - offset;
                 let (v, d) = (
                     &self.values[s * c..(s + 1) * c],
                     &self.slopes[s * c..(s + 1) * c],
                 );
+                let mut ramp = false;
                 for k in 0..c {
                     values[k] = if d[k] == 0.0 {
                         v[k]
                     } else {
+                        ramp = true;
                         v[k] + d[k] * elapsed
                     };
                     slopes[k] = d[k];
                 }
+                ramp
             }
         }
     }

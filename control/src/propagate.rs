@@ -242,14 +242,15 @@ impl Discretizer {
     }
 
     /// Advances `x` by `dt` with the input starting at `w` and rising at `slope` (None: held).
-    /// `work` must have room for the states; it is scratch space.
+    /// `work` must have room for the states; it is scratch space (of exactly n states, it
+    /// is exchanged with `x` instead of copied).
     pub fn advance(
         &mut self,
-        x: &mut [f64],
+        x: &mut Vec<f64>,
         w: &[f64],
         slope: Option<&[f64]>,
         dt: f64,
-        work: &mut [f64],
+        work: &mut Vec<f64>,
     ) {
         let n = x.len();
         if dt <= 0.0 || n == 0 {
@@ -270,7 +271,9 @@ impl Discretizer {
                 }
             }
             None => {
-                for (o, row) in out.iter_mut().zip(e.phi.chunks_exact(n)) {
+                // Rows by offset, not chunks_exact: that divides the length once per call.
+                for (i, o) in out.iter_mut().enumerate() {
+                    let row = &e.phi[i * n..(i + 1) * n];
                     *o = row.iter().zip(x.iter()).map(|(p, xj)| p * xj).sum();
                 }
             }
@@ -283,20 +286,27 @@ impl Discretizer {
                     }
                 }
                 None => {
-                    for (o, row) in out.iter_mut().zip(e.gamma0.chunks_exact(m)) {
+                    for (i, o) in out.iter_mut().enumerate() {
+                        let row = &e.gamma0[i * m..(i + 1) * m];
                         *o += row.iter().zip(w).map(|(g, wk)| g * wk).sum::<f64>();
                     }
                 }
             }
             if let (Some(s), Some(g1)) = (slope, &e.gamma1) {
-                for (o, row) in out.iter_mut().zip(g1.chunks_exact(m)) {
+                for (i, o) in out.iter_mut().enumerate() {
+                    let row = &g1[i * m..(i + 1) * m];
                     for (g, sk) in row.iter().zip(s) {
                         *o += g * sk;
                     }
                 }
             }
         }
-        x.copy_from_slice(out);
+        if work.len() == n {
+            // The new state is the work buffer: exchanged, not copied.
+            std::mem::swap(x, work);
+        } else {
+            x.copy_from_slice(&work[..n]);
+        }
     }
 
     /// Replaces the matrices (a retuned design of the same dimensions) and empties the cache.
@@ -321,13 +331,13 @@ mod tests {
         let mut d = Discretizer::new(a, b);
         for h in [1e-3, 0.1, 2.0, 40.0] {
             let (x0, u0, s) = (0.7, -0.3, 0.25);
-            let mut x = [x0];
-            let mut work = [0.0];
+            let mut x = vec![x0];
+            let mut work = vec![0.0];
             d.advance(&mut x, &[u0], Some(&[s]), h, &mut work);
             let e = (-h / t).exp();
             let want = e * x0 + (1.0 - e) * u0 + s * (h - t * (1.0 - e));
             assert!((x[0] - want).abs() <= 1e-13 * (1.0 + want.abs()), "h = {h}");
-            let mut held = [x0];
+            let mut held = vec![x0];
             d.advance(&mut held, &[u0], None, h, &mut work);
             assert!((held[0] - (e * x0 + (1.0 - e) * u0)).abs() <= 1e-14);
         }
@@ -338,9 +348,9 @@ mod tests {
         let a = DMatrix::from_row_slice(2, 2, &[-1.0, 0.5, 0.0, -3.0]);
         let b = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.2, 1.0]);
         let mut d = Discretizer::new(a, b);
-        let mut x = [0.3, -0.1];
-        let mut y = x;
-        let mut work = [0.0; 2];
+        let mut x = vec![0.3, -0.1];
+        let mut y = x.clone();
+        let mut work = vec![0.0; 2];
         d.advance(&mut x, &[1.0, 2.0], None, 0.01, &mut work);
         d.advance(&mut y, &[1.0, 2.0], Some(&[0.0, 0.0]), 0.01, &mut work);
         assert_eq!(x, y);
