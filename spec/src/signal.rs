@@ -337,14 +337,28 @@ impl Signal {
     /// [`Signal::slope`] otherwise.
     pub fn step_slope(&self, t: f64, h: f64) -> f64 {
         match self {
-            Signal::Sine { start, stop, .. }
-                if h > 0.0 && t >= *start && stop.is_none_or(|s| t + h <= s) =>
-            {
-                (self.value(t + h) - self.value(t)) / h
-            }
+            _ if self.secant_over(t, h) => (self.value(t + h) - self.value(t)) / h,
             Signal::Sum { terms } => terms.iter().map(|s| s.step_slope(t, h)).sum(),
             _ => self.slope(t),
         }
+    }
+
+    /// [`Signal::step_slope`] given `at_t`, the signal's [`Signal::value`] at `t`; for a
+    /// sinusoid also its value at t + h, which a master stepping on can use instead of
+    /// evaluating the signal there again. The slope is the same to the bit.
+    pub fn step_slope_from(&self, t: f64, h: f64, at_t: f64) -> (f64, Option<f64>) {
+        if self.secant_over(t, h) {
+            let next = self.value(t + h);
+            ((next - at_t) / h, Some(next))
+        } else {
+            (self.step_slope(t, h), None)
+        }
+    }
+
+    /// Whether the signal is a sinusoid smooth over the whole step [t, t + h].
+    fn secant_over(&self, t: f64, h: f64) -> bool {
+        matches!(self, Signal::Sine { start, stop, .. }
+            if h > 0.0 && t >= *start && stop.is_none_or(|s| t + h <= s))
     }
 
     /// The shortest period of the signal's sinusoids (None without any): what a

@@ -755,6 +755,8 @@ struct Run<'m, 'a> {
     needed: Vec<bool>,
     transfers: Vec<Transfer>,
     signals: Vec<(usize, bool)>,
+    /// Per signal, (t, value at t) of the last secant's far end (t NaN: none).
+    signal_ahead: Vec<(f64, f64)>,
     sources: Vec<Source>,
     instances: Vec<Option<Instance>>,
     row: Vec<Sample>,
@@ -800,7 +802,7 @@ impl<'m, 'a> Run<'m, 'a> {
                 }
             })
             .collect();
-        let signals = (0..m.signals.len())
+        let signals: Vec<(usize, bool)> = (0..m.signals.len())
             .filter(|&i| needed[m.signals[i].0.fmu])
             .map(|i| (i, ramps(m.signals[i].0)))
             .collect();
@@ -827,6 +829,7 @@ impl<'m, 'a> Run<'m, 'a> {
             steps,
             needed,
             transfers,
+            signal_ahead: vec![(f64::NAN, 0.0); signals.len()],
             signals,
             sources,
             instances: Vec::new(),
@@ -1043,7 +1046,16 @@ impl<'m, 'a> Run<'m, 'a> {
         for k in 0..self.signals.len() {
             let (i, ramps) = self.signals[k];
             let (port, signal, _) = &self.m.signals[i];
-            let value = signal.value(t);
+            // The value the last step's secant evaluated, when it was taken at this t.
+            let value = match self.signal_ahead[k] {
+                (at, v) if at.to_bits() == t.to_bits() => v,
+                _ => signal.value(t),
+            };
+            let slope = (ramp && ramps).then(|| {
+                let (slope, ahead) = signal.step_slope_from(t, h, value);
+                self.signal_ahead[k] = ahead.map_or((f64::NAN, 0.0), |v| (t + h, v));
+                slope
+            });
             let inst = self.inst(port.fmu);
             let r = match port.ty {
                 TypeKey::Real => inst.set_real(&[port.vr], &[value]),
@@ -1052,9 +1064,8 @@ impl<'m, 'a> Run<'m, 'a> {
                 TypeKey::String => unreachable!("refused in drive()"),
             };
             self.check(port.fmu, t, r)?;
-            if ramp && ramps {
-                let r =
-                    inst.set_real_input_derivatives(&[port.vr], &[1], &[signal.step_slope(t, h)]);
+            if let Some(slope) = slope {
+                let r = inst.set_real_input_derivatives(&[port.vr], &[1], &[slope]);
                 self.check(port.fmu, t, r)?;
             }
         }
