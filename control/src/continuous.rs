@@ -757,20 +757,33 @@ struct Runner<'a> {
     v: Vec<f64>,
     quadratures: &'a [Quadrature],
     probe_values: Vec<f64>,
+    /// The time of the signals in `v` (NaN: none).
+    signals_at: f64,
+    /// The time of the delayed channels in `v` (NaN: none).
+    delayed_at: f64,
 }
 
 impl Runner<'_> {
-    /// Fills v for time `t` (signals at `t`, delayed channels at t − θ) and state `x`.
+    /// Fills v for time `t` (signals at `t`, delayed channels at t − θ) and state `x`. The
+    /// signals are kept from the last fill when it was at the same time (the last two stages
+    /// of a step share theirs, and a step starts where the last ended), the delayed channels
+    /// too when no history sample came since.
     fn fill(&mut self, t: f64, x: &[f64]) {
         let l = &self.linear;
         self.v[..l.states].copy_from_slice(x);
-        for k in 0..l.signals {
-            self.v[l.states + k] = (self.signal)(k, t);
+        if self.signals_at.to_bits() != t.to_bits() {
+            for k in 0..l.signals {
+                self.v[l.states + k] = (self.signal)(k, t);
+            }
+            self.signals_at = t;
         }
-        let mut at = l.states + l.signals;
-        for ((delay, c), h) in self.lines.iter().zip(&self.histories) {
-            h.at(t - delay, &mut self.v[at..at + c]);
-            at += c;
+        if self.delayed_at.to_bits() != t.to_bits() {
+            let mut at = l.states + l.signals;
+            for ((delay, c), h) in self.lines.iter().zip(&self.histories) {
+                h.at(t - delay, &mut self.v[at..at + c]);
+                at += c;
+            }
+            self.delayed_at = t;
         }
         self.v[l.cols - 1] = 1.0;
     }
@@ -797,6 +810,8 @@ impl Runner<'_> {
             h.push(t, &entering[at..at + c]);
             at += c;
         }
+        // A new sample can change the interpolation near it.
+        self.delayed_at = f64::NAN;
         let mut probes = vec![0.0; l.probe_count];
         self.probes.product(&self.v, &mut probes);
         probes
@@ -1093,6 +1108,8 @@ pub fn simulate_with(
         v: vec![0.0; cols],
         quadratures,
         probe_values: vec![0.0; probe_count],
+        signals_at: f64::NAN,
+        delayed_at: f64::NAN,
     };
     let mut samples = Vec::new();
     let mut t = settings.start;
