@@ -37,40 +37,46 @@ const CACHE_SIZE: usize = 8;
 /// skipping them halves a steady step.
 #[derive(Debug, Clone, Default)]
 struct SparseRows {
-    starts: Vec<u32>,
-    cols: Vec<u32>,
-    vals: Vec<f64>,
+    /// Where each row's entries end (row i is `entries[ends[i-1]..ends[i]]`).
+    ends: Vec<u32>,
+    /// (column, value) of every non-zero, row by row.
+    entries: Vec<(u32, f64)>,
 }
 
 impl SparseRows {
-    /// The non-zeros of `m` (row-major, `cols` columns) when at most half are non-zero.
+    /// The non-zeros of `m` (row-major, `cols` columns) when few enough are non-zero.
     fn of(m: &[f64], cols: usize) -> Option<Self> {
         let nonzero = m.iter().filter(|v| **v != 0.0).count();
-        // Small or dense matrices are faster as they are.
-        if cols == 0 || m.len() < 64 || 2 * nonzero > m.len() {
+        // Dense matrices are faster as they are: sparse at most a third non-zero, or half
+        // from 64 entries on.
+        let sparse = 3 * nonzero <= m.len() || (m.len() >= 64 && 2 * nonzero <= m.len());
+        if cols == 0 || !sparse {
             return None;
         }
         let mut r = Self::default();
-        r.starts.push(0);
         for row in m.chunks(cols) {
             for (j, v) in row.iter().enumerate() {
                 if *v != 0.0 {
-                    r.cols.push(j as u32);
-                    r.vals.push(*v);
+                    r.entries.push((j as u32, *v));
                 }
             }
-            r.starts.push(r.cols.len() as u32);
+            r.ends.push(r.entries.len() as u32);
         }
         Some(r)
     }
 
-    fn dot(&self, row: usize, v: &[f64]) -> f64 {
-        let (a, b) = (self.starts[row] as usize, self.starts[row + 1] as usize);
-        self.cols[a..b]
-            .iter()
-            .zip(&self.vals[a..b])
-            .map(|(c, x)| x * v[*c as usize])
-            .sum()
+    /// out = M·v, or out += M·v with `add`; each row's non-zeros summed in column order.
+    fn product(&self, v: &[f64], out: &mut [f64], add: bool) {
+        let mut a = 0;
+        for (o, end) in out.iter_mut().zip(&self.ends) {
+            let b = *end as usize;
+            let dot: f64 = self.entries[a..b]
+                .iter()
+                .map(|(c, x)| x * v[*c as usize])
+                .sum();
+            *o = if add { *o + dot } else { dot };
+            a = b;
+        }
     }
 }
 
@@ -265,11 +271,7 @@ impl Discretizer {
         // per row.
         let out = &mut work[..n];
         match &e.phi_sparse {
-            Some(sparse) => {
-                for (i, o) in out.iter_mut().enumerate() {
-                    *o = sparse.dot(i, x);
-                }
-            }
+            Some(sparse) => sparse.product(x, out, false),
             None => {
                 // Rows by offset, not chunks_exact: that divides the length once per call.
                 for (i, o) in out.iter_mut().enumerate() {
@@ -280,11 +282,7 @@ impl Discretizer {
         }
         if m > 0 {
             match &e.gamma0_sparse {
-                Some(sparse) => {
-                    for (i, o) in out.iter_mut().enumerate() {
-                        *o += sparse.dot(i, w);
-                    }
-                }
+                Some(sparse) => sparse.product(w, out, true),
                 None => {
                     for (i, o) in out.iter_mut().enumerate() {
                         let row = &e.gamma0[i * m..(i + 1) * m];
