@@ -14,6 +14,7 @@
 
 use crate::error::DesignError;
 use crate::nonlinear::integrate::{IntegrationError, Integrator, Tolerance};
+use crate::rows::Rows;
 use crate::statespace::StateSpace;
 use nalgebra::DMatrix;
 
@@ -705,51 +706,14 @@ impl Linear {
     }
 }
 
-/// A row-major matrix's nonzero entries by row (the joined loop is mostly zeros: each
-/// block's rows touch only its own states and inputs).
-struct Sparse {
-    starts: Vec<usize>,
-    columns: Vec<usize>,
-    values: Vec<f64>,
-}
-
-impl Sparse {
-    fn of(m: &[f64], cols: usize) -> Self {
-        let mut s = Sparse {
-            starts: vec![0],
-            columns: Vec::new(),
-            values: Vec::new(),
-        };
-        for row in m.chunks(cols.max(1)) {
-            for (c, v) in row.iter().enumerate() {
-                if *v != 0.0 {
-                    s.columns.push(c);
-                    s.values.push(*v);
-                }
-            }
-            s.starts.push(s.columns.len());
-        }
-        s
-    }
-
-    fn product(&self, v: &[f64], out: &mut [f64]) {
-        for (r, o) in out.iter_mut().enumerate() {
-            let (a, b) = (self.starts[r], self.starts[r + 1]);
-            *o = self.columns[a..b]
-                .iter()
-                .zip(&self.values[a..b])
-                .map(|(c, x)| x * v[*c])
-                .sum();
-        }
-    }
-}
-
 /// The run's state besides x: the lines' histories and the layout of v.
 struct Runner<'a> {
     linear: Linear,
-    dx: Sparse,
-    entering: Sparse,
-    probes: Sparse,
+    /// The joined loop's matrices (mostly zeros: each block's rows touch only its own
+    /// states and inputs).
+    dx: Rows,
+    entering: Rows,
+    probes: Rows,
     /// (delay, channels) of every line, in order.
     lines: Vec<(f64, usize)>,
     histories: Vec<History>,
@@ -791,11 +755,11 @@ impl Runner<'_> {
     fn derivative(&mut self, t: f64, x: &[f64], dx: &mut [f64]) {
         let n = self.linear.states;
         self.fill(t, &x[..n]);
-        self.dx.product(&self.v, &mut dx[..n]);
+        self.dx.product(&self.v, &mut dx[..n], false);
         if self.quadratures.is_empty() {
             return;
         }
-        self.probes.product(&self.v, &mut self.probe_values);
+        self.probes.product(&self.v, &mut self.probe_values, false);
         let values = &self.probe_values;
         Quadrature::integrands(self.quadratures, t, |p| values[p], &mut dx[n..]);
     }
@@ -804,7 +768,7 @@ impl Runner<'_> {
     fn record(&mut self, t: f64) -> Vec<f64> {
         let l = &self.linear;
         let mut entering = vec![0.0; l.lines_len];
-        self.entering.product(&self.v, &mut entering);
+        self.entering.product(&self.v, &mut entering, false);
         let mut at = 0;
         for ((_, c), h) in self.lines.iter().zip(&mut self.histories) {
             h.push(t, &entering[at..at + c]);
@@ -813,7 +777,7 @@ impl Runner<'_> {
         // A new sample can change the interpolation near it.
         self.delayed_at = f64::NAN;
         let mut probes = vec![0.0; l.probe_count];
-        self.probes.product(&self.v, &mut probes);
+        self.probes.product(&self.v, &mut probes, false);
         probes
     }
 }
@@ -1098,9 +1062,9 @@ pub fn simulate_with(
     let probe_count = linear.probe_count;
     debug_assert_eq!(linear.channels, lines.iter().map(|l| l.1).sum::<usize>());
     let mut r = Runner {
-        dx: Sparse::of(&linear.dx, cols),
-        entering: Sparse::of(&linear.entering, cols),
-        probes: Sparse::of(&linear.probes, cols),
+        dx: Rows::sparse(&linear.dx, cols),
+        entering: Rows::sparse(&linear.entering, cols),
+        probes: Rows::sparse(&linear.probes, cols),
         linear,
         lines,
         histories,

@@ -10,42 +10,9 @@ use crate::history::DelayLine;
 use crate::network::Network;
 use crate::persist::{Persist, PersistError, Reader};
 use crate::propagate::Discretizer;
+use crate::rows::{row_major, Rows};
 use crate::statespace::StateSpace;
 use nalgebra::{DMatrix, DVector};
-
-fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
-    let mut out = Vec::with_capacity(m.nrows() * m.ncols());
-    for i in 0..m.nrows() {
-        for j in 0..m.ncols() {
-            out.push(m[(i, j)]);
-        }
-    }
-    out
-}
-
-/// out = M·v for a row-major `rows × v.len()` matrix.
-fn gemv(m: &[f64], v: &[f64], out: &mut [f64]) {
-    let k = v.len();
-    for (i, o) in out.iter_mut().enumerate() {
-        *o = m[i * k..(i + 1) * k]
-            .iter()
-            .zip(v)
-            .map(|(a, b)| a * b)
-            .sum::<f64>();
-    }
-}
-
-/// out += M·v for a row-major `rows × v.len()` matrix.
-fn gemv_add(m: &[f64], v: &[f64], out: &mut [f64]) {
-    let k = v.len();
-    for (i, o) in out.iter_mut().enumerate() {
-        *o += m[i * k..(i + 1) * k]
-            .iter()
-            .zip(v)
-            .map(|(a, b)| a * b)
-            .sum::<f64>();
-    }
-}
 
 #[derive(Debug, Clone, Default)]
 struct Work {
@@ -77,10 +44,10 @@ struct Work {
 #[derive(Debug, Clone)]
 struct Tustin {
     period: f64,
-    ad: Vec<f64>,
-    bd: Vec<f64>,
-    cd: Vec<f64>,
-    dd: Vec<f64>,
+    ad: Rows,
+    bd: Rows,
+    cd: Rows,
+    dd: Rows,
     m: Vec<f64>,
     /// B T/2, for the change of coordinates of a steady start.
     half_b: DMatrix<f64>,
@@ -100,10 +67,10 @@ impl Tustin {
             .all(|x| x.iter().all(|v| v.is_finite()))
             .then(|| Self {
                 period,
-                ad: row_major(&ad),
-                bd: row_major(&bd),
-                cd: row_major(&cd),
-                dd: row_major(&dd),
+                ad: Rows::of(&ad),
+                bd: Rows::of(&bd),
+                cd: Rows::of(&cd),
+                dd: Rows::of(&dd),
                 m: row_major(&m),
                 half_b: &s.b * (0.5 * period),
             })
@@ -119,12 +86,12 @@ pub struct HeldSystem {
     x: Vec<f64>,
     lines: Vec<DelayLine>,
     disc: Discretizer,
-    /// C·A and C·B (row-major): the output rates ż = C·A x + C·B w + D ẇ in p·(n + m)
-    /// products instead of n·(n + m) + p·n.
-    ca: Vec<f64>,
-    cb: Vec<f64>,
-    c: Vec<f64>,
-    d: Vec<f64>,
+    /// C·A and C·B: the output rates ż = C·A x + C·B w + D ẇ in p·(n + m) products instead
+    /// of n·(n + m) + p·n.
+    ca: Rows,
+    cb: Rows,
+    c: Rows,
+    d: Rows,
     work: Work,
     /// The Tustin discretization in force (the state is then x̃), if any.
     tustin: Option<Tustin>,
@@ -161,10 +128,10 @@ impl HeldSystem {
         };
         Self {
             disc: Discretizer::new(s.a.clone(), s.b.clone()),
-            ca: row_major(&(&s.c * &s.a)),
-            cb: row_major(&(&s.c * &s.b)),
-            c: row_major(&s.c),
-            d: row_major(&s.d),
+            ca: Rows::of(&(&s.c * &s.a)),
+            cb: Rows::of(&(&s.c * &s.b)),
+            c: Rows::of(&s.c),
+            d: Rows::of(&s.d),
             system: s,
             external,
             x: vec![0.0; n],
@@ -203,8 +170,8 @@ impl HeldSystem {
         self.fill_inputs(t, 0.0, 0.0, external, &[]);
         let tustin = self.tustin.as_ref().expect("checked above");
         let Work { w, z, .. } = &mut self.work;
-        gemv(&tustin.cd, &self.x, z);
-        gemv_add(&tustin.dd, w, z);
+        tustin.cd.product(&self.x, z, false);
+        tustin.dd.product(w, z, true);
         self.work.cached = false;
         &self.work.z
     }
@@ -221,8 +188,8 @@ impl HeldSystem {
         self.fill_inputs(t, 0.0, 0.0, external, &[]);
         let tustin = self.tustin.as_ref().expect("checked above");
         let Work { w, scratch, .. } = &mut self.work;
-        gemv(&tustin.ad, &self.x, scratch);
-        gemv_add(&tustin.bd, w, scratch);
+        tustin.ad.product(&self.x, scratch, false);
+        tustin.bd.product(w, scratch, true);
         self.x.copy_from_slice(scratch);
         for line in &mut self.lines {
             line.prune(t + period);
@@ -315,10 +282,10 @@ impl HeldSystem {
             return false;
         }
         self.disc.retune(s.a.clone(), s.b.clone());
-        self.ca = row_major(&(&s.c * &s.a));
-        self.cb = row_major(&(&s.c * &s.b));
-        self.c = row_major(&s.c);
-        self.d = row_major(&s.d);
+        self.ca = Rows::of(&(&s.c * &s.a));
+        self.cb = Rows::of(&(&s.c * &s.b));
+        self.c = Rows::of(&s.c);
+        self.d = Rows::of(&s.d);
         if let Some(t) = &self.tustin {
             match Tustin::new(&s, t.period) {
                 Some(t) => self.tustin = Some(t),
@@ -377,8 +344,8 @@ impl HeldSystem {
         if !hit {
             self.fill_inputs(t, 0.0, 0.0, external, &[]);
             let Work { w, z, .. } = &mut self.work;
-            gemv(&self.c, &self.x, z);
-            gemv_add(&self.d, w, z);
+            self.c.product(&self.x, z, false);
+            self.d.product(w, z, true);
             self.work.cached = true;
             self.work.t = t;
             self.work.external.copy_from_slice(external);
@@ -398,9 +365,9 @@ impl HeldSystem {
     pub fn output_rates(&mut self, t: f64, external: &[f64], external_slopes: &[f64]) -> &[f64] {
         self.fill_inputs(t, 0.0, 0.0, external, external_slopes);
         let Work { w, ws, zd, .. } = &mut self.work;
-        gemv(&self.ca, &self.x, zd);
-        gemv_add(&self.cb, w, zd);
-        gemv_add(&self.d, ws, zd);
+        self.ca.product(&self.x, zd, false);
+        self.cb.product(w, zd, true);
+        self.d.product(ws, zd, true);
         &self.work.zd
     }
 
@@ -538,11 +505,10 @@ impl HeldSystem {
     /// How output `row` changes per unit of [`HeldSystem::shift_state`] along `direction`
     /// from `offset`.
     pub fn output_sensitivity(&self, row: usize, offset: usize, direction: &[f64]) -> f64 {
-        let n = self.x.len();
         direction
             .iter()
             .enumerate()
-            .map(|(j, d)| self.c[row * n + offset + j] * d)
+            .map(|(j, d)| self.system.c[(row, offset + j)] * d)
             .sum()
     }
 

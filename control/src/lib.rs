@@ -28,6 +28,7 @@ pub mod ode_loop;
 pub mod persist;
 pub mod propagate;
 pub mod roots;
+mod rows;
 pub mod sampled;
 pub mod sensitivity;
 pub mod siso;

@@ -8,6 +8,7 @@
 //! allocates nothing. Φ and Γ₀ always come from the first exponential and Γ₁ from the
 //! second, so results never depend on which durations happen to be cached.
 
+use crate::rows::{row_major, Rows};
 use nalgebra::DMatrix;
 
 /// Dead-time switching offsets inside a step are rounded to this grid (2⁻⁴⁰ s ≈ 0.9 ps), so
@@ -32,66 +33,14 @@ pub fn quantize(dt: f64) -> f64 {
 /// Durations whose matrices are kept.
 const CACHE_SIZE: usize = 8;
 
-/// A row-major matrix as its non-zero entries by row: the discretized matrices of filter
-/// cascades are mostly exact zeros (a block-triangular A keeps e^{A dt} block triangular), and
-/// skipping them halves a steady step.
-#[derive(Debug, Clone, Default)]
-struct SparseRows {
-    /// Where each row's entries end (row i is `entries[ends[i-1]..ends[i]]`).
-    ends: Vec<u32>,
-    /// (column, value) of every non-zero, row by row.
-    entries: Vec<(u32, f64)>,
-}
-
-impl SparseRows {
-    /// The non-zeros of `m` (row-major, `cols` columns) when few enough are non-zero.
-    fn of(m: &[f64], cols: usize) -> Option<Self> {
-        let nonzero = m.iter().filter(|v| **v != 0.0).count();
-        // Dense matrices are faster as they are: sparse at most a third non-zero, or half
-        // from 64 entries on.
-        let sparse = 3 * nonzero <= m.len() || (m.len() >= 64 && 2 * nonzero <= m.len());
-        if cols == 0 || !sparse {
-            return None;
-        }
-        let mut r = Self::default();
-        for row in m.chunks(cols) {
-            for (j, v) in row.iter().enumerate() {
-                if *v != 0.0 {
-                    r.entries.push((j as u32, *v));
-                }
-            }
-            r.ends.push(r.entries.len() as u32);
-        }
-        Some(r)
-    }
-
-    /// out = M·v, or out += M·v with `add`; each row's non-zeros summed in column order.
-    fn product(&self, v: &[f64], out: &mut [f64], add: bool) {
-        let mut a = 0;
-        for (o, end) in out.iter_mut().zip(&self.ends) {
-            let b = *end as usize;
-            let dot: f64 = self.entries[a..b]
-                .iter()
-                .map(|(c, x)| x * v[*c as usize])
-                .sum();
-            *o = if add { *o + dot } else { dot };
-            a = b;
-        }
-    }
-}
-
 #[derive(Debug, Clone)]
 struct Entry {
     key: u64,
     used: u64,
-    /// Φ, n × n, row-major.
-    phi: Vec<f64>,
-    /// Φ's non-zeros, when sparse.
-    phi_sparse: Option<SparseRows>,
-    /// Γ₀, n × m, row-major.
-    gamma0: Vec<f64>,
-    /// Γ₀'s non-zeros, when sparse.
-    gamma0_sparse: Option<SparseRows>,
+    /// Φ, n × n.
+    phi: Rows,
+    /// Γ₀, n × m.
+    gamma0: Rows,
     /// Γ₁, n × m, row-major (computed the first time a ramp needs it).
     gamma1: Option<Vec<f64>>,
 }
@@ -105,16 +54,6 @@ pub struct Discretizer {
     clock: u64,
     /// The entry used last (a steady step finds it without a search).
     last: usize,
-}
-
-fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
-    let mut out = Vec::with_capacity(m.nrows() * m.ncols());
-    for i in 0..m.nrows() {
-        for j in 0..m.ncols() {
-            out.push(m[(i, j)]);
-        }
-    }
-    out
 }
 
 /// Largest 1-norm handed to nalgebra's Padé exponential directly: its backward-error
@@ -216,14 +155,11 @@ impl Discretizer {
             Some(pos) => pos,
             None => {
                 let (phi, gamma0) = zoh(&self.a, &self.b, dt);
-                let (phi, gamma0) = (row_major(&phi), row_major(&gamma0));
                 let entry = Entry {
                     key,
                     used: 0,
-                    phi_sparse: SparseRows::of(&phi, self.a.ncols()),
-                    gamma0_sparse: SparseRows::of(&gamma0, self.b.ncols()),
-                    phi,
-                    gamma0,
+                    phi: Rows::of(&phi),
+                    gamma0: Rows::of(&gamma0),
                     gamma1: None,
                 };
                 if self.entries.len() < CACHE_SIZE {
@@ -270,26 +206,9 @@ impl Discretizer {
         // Φx, then + Γ₀w, then + Γ₁ṡ term by term: each matrix's form is decided once, not
         // per row.
         let out = &mut work[..n];
-        match &e.phi_sparse {
-            Some(sparse) => sparse.product(x, out, false),
-            None => {
-                // Rows by offset, not chunks_exact: that divides the length once per call.
-                for (i, o) in out.iter_mut().enumerate() {
-                    let row = &e.phi[i * n..(i + 1) * n];
-                    *o = row.iter().zip(x.iter()).map(|(p, xj)| p * xj).sum();
-                }
-            }
-        }
+        e.phi.product(x, out, false);
         if m > 0 {
-            match &e.gamma0_sparse {
-                Some(sparse) => sparse.product(w, out, true),
-                None => {
-                    for (i, o) in out.iter_mut().enumerate() {
-                        let row = &e.gamma0[i * m..(i + 1) * m];
-                        *o += row.iter().zip(w).map(|(g, wk)| g * wk).sum::<f64>();
-                    }
-                }
-            }
+            e.gamma0.product(w, out, true);
             if let (Some(s), Some(g1)) = (slope, &e.gamma1) {
                 for (i, o) in out.iter_mut().enumerate() {
                     let row = &g1[i * m..(i + 1) * m];

@@ -1,0 +1,144 @@
+//! Matrix-vector products for the small, mostly-zero matrices a step multiplies by: the
+//! matrix row-major, or its non-zeros row by row when few enough entries are non-zero (the
+//! matrices of filter cascades and joined loops are mostly exact zeros). Either form sums a
+//! row's products in column order, so the choice changes no value.
+
+use nalgebra::DMatrix;
+
+/// `m`'s entries row by row.
+pub(crate) fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
+    let mut out = Vec::with_capacity(m.nrows() * m.ncols());
+    for i in 0..m.nrows() {
+        for j in 0..m.ncols() {
+            out.push(m[(i, j)]);
+        }
+    }
+    out
+}
+
+/// A matrix prepared for products with vectors.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum Rows {
+    /// Every entry, row-major, `cols` to a row.
+    Dense { values: Vec<f64>, cols: usize },
+    /// The non-zeros: row i is `entries[ends[i - 1]..ends[i]]`, (column, value) pairs.
+    Sparse {
+        ends: Vec<u32>,
+        entries: Vec<(u32, f64)>,
+    },
+}
+
+impl Rows {
+    /// `m` in the faster form: sparse when at most a third of it is non-zero, or half from 64
+    /// entries on; dense otherwise.
+    pub(crate) fn of(m: &DMatrix<f64>) -> Self {
+        Self::of_row_major(&row_major(m), m.ncols())
+    }
+
+    /// As [`Rows::of`] for a row-major `m` with `cols` columns.
+    pub(crate) fn of_row_major(m: &[f64], cols: usize) -> Self {
+        let nonzero = m.iter().filter(|v| **v != 0.0).count();
+        let sparse = 3 * nonzero <= m.len() || (m.len() >= 64 && 2 * nonzero <= m.len());
+        if cols > 0 && sparse {
+            Self::sparse(m, cols)
+        } else {
+            Rows::Dense {
+                values: m.to_vec(),
+                cols,
+            }
+        }
+    }
+
+    /// The non-zeros of the row-major `m` with `cols` columns, whatever their number.
+    pub(crate) fn sparse(m: &[f64], cols: usize) -> Self {
+        let mut ends = Vec::new();
+        let mut entries = Vec::new();
+        for row in m.chunks(cols.max(1)) {
+            for (j, v) in row.iter().enumerate() {
+                if *v != 0.0 {
+                    entries.push((j as u32, *v));
+                }
+            }
+            ends.push(entries.len() as u32);
+        }
+        Rows::Sparse { ends, entries }
+    }
+
+    /// out = M·v, or out += M·v with `add` (one output per row).
+    pub(crate) fn product(&self, v: &[f64], out: &mut [f64], add: bool) {
+        match self {
+            Rows::Dense { values, cols } => {
+                let k = *cols;
+                for (i, o) in out.iter_mut().enumerate() {
+                    // Rows by offset, not chunks_exact: that divides the length on every call.
+                    let row = &values[i * k..(i + 1) * k];
+                    let dot: f64 = row.iter().zip(v).map(|(a, b)| a * b).sum();
+                    *o = if add { *o + dot } else { dot };
+                }
+            }
+            Rows::Sparse { ends, entries } => {
+                let mut a = 0;
+                for (o, end) in out.iter_mut().zip(ends) {
+                    let b = *end as usize;
+                    let dot: f64 = entries[a..b].iter().map(|(c, x)| x * v[*c as usize]).sum();
+                    *o = if add { *o + dot } else { dot };
+                    a = b;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn both_forms_give_the_same_products_bit_for_bit() {
+        let m = DMatrix::from_row_slice(
+            4,
+            5,
+            &[
+                0.3, 0.0, 0.0, -1.7, 0.0, //
+                0.0, 0.0, 0.0, 0.0, 0.0, //
+                1e-3, 2.5, 0.0, 0.0, 7.0, //
+                0.0, 0.0, -0.4, 0.0, 0.0,
+            ],
+        );
+        let dense = Rows::Dense {
+            values: row_major(&m),
+            cols: 5,
+        };
+        let sparse = Rows::sparse(&row_major(&m), 5);
+        assert!(
+            matches!(Rows::of(&m), Rows::Sparse { .. }),
+            "7 of 20 non-zero"
+        );
+        let v = [0.1, -2.0, 3.3, 1e5, -0.7];
+        for add in [false, true] {
+            let (mut a, mut b) = ([1.0, 2.0, 3.0, 4.0], [1.0, 2.0, 3.0, 4.0]);
+            dense.product(&v, &mut a, add);
+            sparse.product(&v, &mut b, add);
+            let want: Vec<f64> = (0..4)
+                .map(|i| {
+                    let dot: f64 = (0..5).map(|j| m[(i, j)] * v[j]).sum();
+                    if add {
+                        [1.0, 2.0, 3.0, 4.0][i] + dot
+                    } else {
+                        dot
+                    }
+                })
+                .collect();
+            for i in 0..4 {
+                assert_eq!(a[i], want[i], "dense row {i}");
+                assert_eq!(b[i], want[i], "sparse row {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_mostly_filled_matrix_stays_dense() {
+        let m = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 0.0, 4.0]);
+        assert!(matches!(Rows::of(&m), Rows::Dense { cols: 2, .. }));
+    }
+}
