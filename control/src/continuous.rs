@@ -755,11 +755,11 @@ impl Runner<'_> {
     fn derivative(&mut self, t: f64, x: &[f64], dx: &mut [f64]) {
         let n = self.linear.states;
         self.fill(t, &x[..n]);
-        self.dx.product(&self.v, &mut dx[..n], false);
+        self.dx.product(&self.v, &mut dx[..n]);
         if self.quadratures.is_empty() {
             return;
         }
-        self.probes.product(&self.v, &mut self.probe_values, false);
+        self.probes.product(&self.v, &mut self.probe_values);
         let values = &self.probe_values;
         Quadrature::integrands(self.quadratures, t, |p| values[p], &mut dx[n..]);
     }
@@ -768,7 +768,7 @@ impl Runner<'_> {
     fn record(&mut self, t: f64) -> Vec<f64> {
         let l = &self.linear;
         let mut entering = vec![0.0; l.lines_len];
-        self.entering.product(&self.v, &mut entering, false);
+        self.entering.product(&self.v, &mut entering);
         let mut at = 0;
         for ((_, c), h) in self.lines.iter().zip(&mut self.histories) {
             h.push(t, &entering[at..at + c]);
@@ -777,7 +777,7 @@ impl Runner<'_> {
         // A new sample can change the interpolation near it.
         self.delayed_at = f64::NAN;
         let mut probes = vec![0.0; l.probe_count];
-        self.probes.product(&self.v, &mut probes, false);
+        self.probes.product(&self.v, &mut probes);
         probes
     }
 }

@@ -170,8 +170,8 @@ impl HeldSystem {
         self.fill_inputs(t, 0.0, 0.0, external, &[]);
         let tustin = self.tustin.as_ref().expect("checked above");
         let Work { w, z, .. } = &mut self.work;
-        tustin.cd.product(&self.x, z, false);
-        tustin.dd.product(w, z, true);
+        tustin.cd.product(&self.x, z);
+        tustin.dd.add_product(w, z);
         self.work.cached = false;
         &self.work.z
     }
@@ -188,8 +188,8 @@ impl HeldSystem {
         self.fill_inputs(t, 0.0, 0.0, external, &[]);
         let tustin = self.tustin.as_ref().expect("checked above");
         let Work { w, scratch, .. } = &mut self.work;
-        tustin.ad.product(&self.x, scratch, false);
-        tustin.bd.product(w, scratch, true);
+        tustin.ad.product(&self.x, scratch);
+        tustin.bd.add_product(w, scratch);
         self.x.copy_from_slice(scratch);
         for line in &mut self.lines {
             line.prune(t + period);
@@ -344,8 +344,8 @@ impl HeldSystem {
         if !hit {
             self.fill_inputs(t, 0.0, 0.0, external, &[]);
             let Work { w, z, .. } = &mut self.work;
-            self.c.product(&self.x, z, false);
-            self.d.product(w, z, true);
+            self.c.product(&self.x, z);
+            self.d.add_product(w, z);
             self.work.cached = true;
             self.work.t = t;
             self.work.external.copy_from_slice(external);
@@ -365,9 +365,9 @@ impl HeldSystem {
     pub fn output_rates(&mut self, t: f64, external: &[f64], external_slopes: &[f64]) -> &[f64] {
         self.fill_inputs(t, 0.0, 0.0, external, external_slopes);
         let Work { w, ws, zd, .. } = &mut self.work;
-        self.ca.product(&self.x, zd, false);
-        self.cb.product(w, zd, true);
-        self.d.product(ws, zd, true);
+        self.ca.product(&self.x, zd);
+        self.cb.add_product(w, zd);
+        self.d.add_product(ws, zd);
         &self.work.zd
     }
 

@@ -206,9 +206,9 @@ impl Discretizer {
         // Φx, then + Γ₀w, then + Γ₁ṡ term by term: each matrix's form is decided once, not
         // per row.
         let out = &mut work[..n];
-        e.phi.product(x, out, false);
+        e.phi.product(x, out);
         if m > 0 {
-            e.gamma0.product(w, out, true);
+            e.gamma0.add_product(w, out);
             if let (Some(s), Some(g1)) = (slope, &e.gamma1) {
                 for (i, o) in out.iter_mut().enumerate() {
                     let row = &g1[i * m..(i + 1) * m];

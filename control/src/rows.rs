@@ -64,8 +64,17 @@ impl Rows {
         Rows::Sparse { ends, entries }
     }
 
-    /// out = M·v, or out += M·v with `add` (one output per row).
-    pub(crate) fn product(&self, v: &[f64], out: &mut [f64], add: bool) {
+    /// out = M·v (one output per row).
+    pub(crate) fn product(&self, v: &[f64], out: &mut [f64]) {
+        self.apply::<false>(v, out);
+    }
+
+    /// out += M·v, each row's product summed first and then added.
+    pub(crate) fn add_product(&self, v: &[f64], out: &mut [f64]) {
+        self.apply::<true>(v, out);
+    }
+
+    fn apply<const ADD: bool>(&self, v: &[f64], out: &mut [f64]) {
         match self {
             Rows::Dense { values, cols } => {
                 let k = *cols;
@@ -73,7 +82,7 @@ impl Rows {
                     // Rows by offset, not chunks_exact: that divides the length on every call.
                     let row = &values[i * k..(i + 1) * k];
                     let dot: f64 = row.iter().zip(v).map(|(a, b)| a * b).sum();
-                    *o = if add { *o + dot } else { dot };
+                    *o = if ADD { *o + dot } else { dot };
                 }
             }
             Rows::Sparse { ends, entries } => {
@@ -81,7 +90,7 @@ impl Rows {
                 for (o, end) in out.iter_mut().zip(ends) {
                     let b = *end as usize;
                     let dot: f64 = entries[a..b].iter().map(|(c, x)| x * v[*c as usize]).sum();
-                    *o = if add { *o + dot } else { dot };
+                    *o = if ADD { *o + dot } else { dot };
                     a = b;
                 }
             }
@@ -117,8 +126,13 @@ mod tests {
         let v = [0.1, -2.0, 3.3, 1e5, -0.7];
         for add in [false, true] {
             let (mut a, mut b) = ([1.0, 2.0, 3.0, 4.0], [1.0, 2.0, 3.0, 4.0]);
-            dense.product(&v, &mut a, add);
-            sparse.product(&v, &mut b, add);
+            if add {
+                dense.add_product(&v, &mut a);
+                sparse.add_product(&v, &mut b);
+            } else {
+                dense.product(&v, &mut a);
+                sparse.product(&v, &mut b);
+            }
             let want: Vec<f64> = (0..4)
                 .map(|i| {
                     let dot: f64 = (0..5).map(|j| m[(i, j)] * v[j]).sum();
