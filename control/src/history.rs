@@ -167,11 +167,14 @@ impl DelayLine {
         let c = self.channels;
         self.times[s] = t;
         if self.sources.is_empty() {
-            self.values[s * c..(s + 1) * c].copy_from_slice(values);
-            if slopes.is_empty() {
-                self.slopes[s * c..(s + 1) * c].fill(0.0);
-            } else {
-                self.slopes[s * c..(s + 1) * c].copy_from_slice(slopes);
+            // One pass for both (a line carries a few channels: no library copy calls).
+            let (v, d) = (
+                &mut self.values[s * c..(s + 1) * c],
+                &mut self.slopes[s * c..(s + 1) * c],
+            );
+            for k in 0..c {
+                v[k] = values[k];
+                d[k] = slopes.get(k).copied().unwrap_or(0.0);
             }
         } else {
             for (i, &k) in self.sources.iter().enumerate() {

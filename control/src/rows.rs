@@ -76,15 +76,24 @@ impl Rows {
 
     fn apply<const ADD: bool>(&self, v: &[f64], out: &mut [f64]) {
         match self {
-            Rows::Dense { values, cols } => {
-                let k = *cols;
-                for (i, o) in out.iter_mut().enumerate() {
-                    // Rows by offset, not chunks_exact: that divides the length on every call.
-                    let row = &values[i * k..(i + 1) * k];
-                    let dot: f64 = row.iter().zip(v).map(|(a, b)| a * b).sum();
-                    *o = if ADD { *o + dot } else { dot };
+            Rows::Dense { values, cols } => match *cols {
+                1 => dense::<1, ADD>(values, v, out),
+                2 => dense::<2, ADD>(values, v, out),
+                3 => dense::<3, ADD>(values, v, out),
+                4 => dense::<4, ADD>(values, v, out),
+                5 => dense::<5, ADD>(values, v, out),
+                6 => dense::<6, ADD>(values, v, out),
+                7 => dense::<7, ADD>(values, v, out),
+                8 => dense::<8, ADD>(values, v, out),
+                k => {
+                    for (i, o) in out.iter_mut().enumerate() {
+                        // Rows by offset, not chunks_exact: that divides on every call.
+                        let row = &values[i * k..(i + 1) * k];
+                        let dot: f64 = row.iter().zip(v).map(|(a, b)| a * b).sum();
+                        *o = if ADD { *o + dot } else { dot };
+                    }
                 }
-            }
+            },
             Rows::Sparse { ends, entries } => {
                 let mut a = 0;
                 for (o, end) in out.iter_mut().zip(ends) {
@@ -95,6 +104,17 @@ impl Rows {
                 }
             }
         }
+    }
+}
+
+/// The dense product for rows of `K` entries, `K` fixed at compile time so that each row's
+/// sum unrolls (the same sum, term for term, as for any width).
+fn dense<const K: usize, const ADD: bool>(values: &[f64], v: &[f64], out: &mut [f64]) {
+    let (rows, _) = values.as_chunks::<K>();
+    let v = &v[..K];
+    for (o, row) in out.iter_mut().zip(rows) {
+        let dot: f64 = row.iter().zip(v).map(|(a, b)| a * b).sum();
+        *o = if ADD { *o + dot } else { dot };
     }
 }
 
@@ -146,6 +166,37 @@ mod tests {
             for i in 0..4 {
                 assert_eq!(a[i], want[i], "dense row {i}");
                 assert_eq!(b[i], want[i], "sparse row {i}");
+            }
+        }
+    }
+
+    #[test]
+    fn every_width_sums_like_the_plain_loop_bit_for_bit() {
+        // Widths with a fixed-width path (1-8) and without (9, 11).
+        for cols in (1..=9).chain([11]) {
+            let rows = 3;
+            let entry = |i: usize, j: usize| {
+                ((i * 31 + j * 17) as f64 * 0.37).sin() * 10f64.powi(j as i32 % 5 - 2)
+            };
+            let values: Vec<f64> = (0..rows * cols)
+                .map(|k| entry(k / cols, k % cols))
+                .collect();
+            let v: Vec<f64> = (0..cols).map(|j| (j as f64 * 1.3).cos() * 1e3).collect();
+            let m = Rows::Dense {
+                values: values.clone(),
+                cols,
+            };
+            let (mut set, mut added) = (vec![0.0; rows], vec![0.5; rows]);
+            m.product(&v, &mut set);
+            m.add_product(&v, &mut added);
+            for i in 0..rows {
+                let dot: f64 = (0..cols).map(|j| values[i * cols + j] * v[j]).sum();
+                assert_eq!(set[i].to_bits(), dot.to_bits(), "width {cols}, row {i}");
+                assert_eq!(
+                    added[i].to_bits(),
+                    (0.5 + dot).to_bits(),
+                    "width {cols}, row {i}"
+                );
             }
         }
     }
