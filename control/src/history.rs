@@ -245,14 +245,18 @@ impl DelayLine {
                     &self.slopes[s * c..(s + 1) * c],
                 );
                 let mut ramp = false;
-                for k in 0..c {
-                    values[k] = if d[k] == 0.0 {
-                        v[k]
+                for ((value, slope), (vk, dk)) in values
+                    .iter_mut()
+                    .zip(slopes.iter_mut())
+                    .zip(v.iter().zip(d))
+                {
+                    *value = if *dk == 0.0 {
+                        *vk
                     } else {
                         ramp = true;
-                        v[k] + d[k] * elapsed
+                        vk + dk * elapsed
                     };
-                    slopes[k] = d[k];
+                    *slope = *dk;
                 }
                 ramp
             }

@@ -16,6 +16,9 @@ pub(crate) fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
     out
 }
 
+/// Row widths with a fixed-width dense sum.
+const FIXED_WIDTHS: usize = 8;
+
 /// A matrix prepared for products with vectors.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum Rows {
@@ -29,8 +32,9 @@ pub(crate) enum Rows {
 }
 
 impl Rows {
-    /// `m` in the faster form: sparse when at most a third of it is non-zero, or half from 64
-    /// entries on; dense otherwise.
+    /// `m` in the faster form: dense when its rows have at most 8 entries (a fixed-width sum
+    /// costs less than walking even one non-zero per row), otherwise sparse when at most a
+    /// third of it is non-zero, or half from 64 entries on.
     pub(crate) fn of(m: &DMatrix<f64>) -> Self {
         Self::of_row_major(&row_major(m), m.ncols())
     }
@@ -39,7 +43,7 @@ impl Rows {
     pub(crate) fn of_row_major(m: &[f64], cols: usize) -> Self {
         let nonzero = m.iter().filter(|v| **v != 0.0).count();
         let sparse = 3 * nonzero <= m.len() || (m.len() >= 64 && 2 * nonzero <= m.len());
-        if cols > 0 && sparse {
+        if cols > FIXED_WIDTHS && sparse {
             Self::sparse(m, cols)
         } else {
             Rows::Dense {
@@ -140,8 +144,13 @@ mod tests {
         };
         let sparse = Rows::sparse(&row_major(&m), 5);
         assert!(
-            matches!(Rows::of(&m), Rows::Sparse { .. }),
-            "7 of 20 non-zero"
+            matches!(Rows::of(&m), Rows::Dense { cols: 5, .. }),
+            "rows of 5 stay dense"
+        );
+        let wide = DMatrix::from_fn(3, 12, |i, j| if j == 4 * i { 1.0 } else { 0.0 });
+        assert!(
+            matches!(Rows::of(&wide), Rows::Sparse { .. }),
+            "3 of 36 non-zero"
         );
         let v = [0.1, -2.0, 3.3, 1e5, -0.7];
         for add in [false, true] {
