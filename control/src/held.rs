@@ -30,6 +30,9 @@ struct Work {
     zd: Vec<f64>,
     /// Whether some slope in `ws` is non-zero.
     ramp: bool,
+    /// Whether an external input's slope in `ws` is non-zero (`w`, `ws` are then not the
+    /// held inputs a held step can start from).
+    external_ramp: bool,
     /// Whether `z` holds the outputs for (`t`, `external`).
     cached: bool,
     t: f64,
@@ -122,6 +125,7 @@ impl HeldSystem {
             z: vec![0.0; p],
             zd: vec![0.0; p],
             ramp: false,
+            external_ramp: false,
             cached: false,
             t: 0.0,
             external: vec![0.0; external],
@@ -302,7 +306,13 @@ impl HeldSystem {
     /// input ramps.
     fn fill_inputs(&mut self, t: f64, h: f64, at: f64, external: &[f64], slopes: &[f64]) -> bool {
         let e = self.external;
-        let Work { w, ws, ramp, .. } = &mut self.work;
+        let Work {
+            w,
+            ws,
+            ramp,
+            external_ramp,
+            ..
+        } = &mut self.work;
         *ramp = false;
         for k in 0..e {
             let s = slopes.get(k).copied().unwrap_or(0.0);
@@ -314,6 +324,7 @@ impl HeldSystem {
             };
             ws[k] = s;
         }
+        *external_ramp = *ramp;
         let mut offset = e;
         for line in &self.lines {
             let c = line.channels();
@@ -394,8 +405,10 @@ impl HeldSystem {
             offsets.dedup();
         }
         // The inputs at the step's start are those the outputs were computed with, when they
-        // are cached for this instant and these held inputs.
+        // are cached for this instant and these held inputs, and no ramped evaluation (output
+        // rates) has filled them since.
         let reuse = external_slopes.iter().all(|s| *s == 0.0)
+            && !self.work.external_ramp
             && self.work.cached
             && self.work.t.to_bits() == t.to_bits()
             && self

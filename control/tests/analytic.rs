@@ -201,3 +201,28 @@ fn designs_reject_bad_parameters_by_name() {
         .to_string()
         .contains("delay"));
 }
+
+/// A lag driven by one external input (no dead time).
+fn external_lag(k: f64, t: f64) -> HeldSystem {
+    let mut net = NetworkBuilder::new(1);
+    let input = net.input(0);
+    let y = net.block(&FirstOrder::lag(k, t).realize(), input);
+    HeldSystem::with_lines(net.build(&[y]), 1, Vec::new())
+}
+
+#[test]
+fn asking_for_output_rates_with_a_slope_leaves_a_held_step_held() {
+    // A master may ask for output derivatives under one input slope and then step with the
+    // input held: the held step must not take the slope from the rates' evaluation.
+    let (k, t, h, u) = (2.0, 4.0, 0.5, 1.5);
+    let mut asked = external_lag(k, t);
+    let mut plain = external_lag(k, t);
+    asked.outputs(0.0, &[u]);
+    asked.output_rates(0.0, &[u], &[3.0]);
+    asked.advance(0.0, h, &[u], &[]);
+    plain.outputs(0.0, &[u]);
+    plain.advance(0.0, h, &[u], &[]);
+    let want = k * u * (1.0 - (-h / t).exp());
+    assert_eq!(asked.outputs(h, &[u])[0], plain.outputs(h, &[u])[0]);
+    assert!((plain.outputs(h, &[u])[0] - want).abs() <= 1e-12 * want);
+}
