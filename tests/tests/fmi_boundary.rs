@@ -371,3 +371,48 @@ fn every_function_checks_the_state_it_is_called_in() {
     expect_error(inst.terminate(), &["fmi2Terminate", "Terminated"]);
     assert!(inst.get_real(&[r]).is_ok() && inst.get_fmu_state().is_ok());
 }
+
+/// `output` after two held steps of an instance that was first asked for output derivatives
+/// under a slope of input `sloped` (then set back to 0), and of one never asked; `inputs` are
+/// set in both.
+fn held_after_asking(
+    fmu: &quell_validate::import::Fmu,
+    inputs: &[(&str, f64)],
+    sloped: &str,
+    output: &str,
+) -> (f64, f64) {
+    let (s, out) = (vr(fmu, sloped), vr(fmu, output));
+    let asked = stepping(fmu, "asked");
+    let plain = stepping(fmu, "plain");
+    for inst in [&asked, &plain] {
+        for (name, value) in inputs {
+            inst.set_real(&[vr(fmu, name)], &[*value]).unwrap();
+        }
+    }
+    asked
+        .set_real_input_derivatives(&[s], &[1], &[3.0])
+        .unwrap();
+    let mut rate = [0.0];
+    asked
+        .get_real_output_derivatives(&[out], &[1], &mut rate)
+        .unwrap();
+    asked
+        .set_real_input_derivatives(&[s], &[1], &[0.0])
+        .unwrap();
+    for inst in [&asked, &plain] {
+        inst.do_step(0.0, 0.05).unwrap();
+        inst.do_step(0.05, 0.05).unwrap();
+    }
+    let value = |inst: &Instance| inst.get_real(&[out]).unwrap()[0];
+    (value(&asked), value(&plain))
+}
+
+#[test]
+fn a_step_after_output_derivatives_under_a_slope_is_the_held_step() {
+    // A master may ask for output derivatives under an input slope, then set the slope back
+    // to 0 and step: the step must be the held one, as if the derivatives were never asked.
+    let (a, p) = held_after_asking(&controller(), &[("r", 0.5), ("y", 0.1)], "y", "u");
+    assert_eq!(a.to_bits(), p.to_bits(), "controller u: {a} vs {p}");
+    let (a, p) = held_after_asking(&plant(), &[("u", 0.5), ("d1", 0.1)], "d1", "y");
+    assert_eq!(a.to_bits(), p.to_bits(), "plant y: {a} vs {p}");
+}
