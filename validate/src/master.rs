@@ -19,6 +19,12 @@
 //! last two values over h; a signal's own derivative. That makes the coupling second order.
 //! Discrete inputs are always held.
 //!
+//! **Calls.** An input is set only when what it holds would change: a signal or connection
+//! whose value is the one last set, with no slope now or in the last step, is not set again
+//! (an unchanged input is no news to an FMU; its state and results are the same). The
+//! signals and recorded Reals of one FMU go in one fmi2SetReal / fmi2SetRealInputDerivatives
+//! / fmi2GetReal call each.
+//!
 //! **Initialization.** Inside initialization mode the connections are transferred once in
 //! feedthrough order, so every connected input starts at its source's output at t0 (as
 //! libcosim does).
@@ -747,6 +753,64 @@ struct Transfer {
     previous: Option<f64>,
 }
 
+/// The recorded Real outputs of one FMU, read with one fmi2GetReal.
+struct RecordGroup {
+    fmu: usize,
+    vrs: Vec<u32>,
+    /// Per value, its column (index into the recorded sources).
+    columns: Vec<usize>,
+    values: Vec<f64>,
+}
+
+/// The Real signal inputs of one FMU, set with one call per kind.
+struct SignalGroup {
+    fmu: usize,
+    /// Indices into the run's signals.
+    members: Vec<usize>,
+    /// The call buffers: value references and values (of the inputs that change), and of the
+    /// slopes to set.
+    vrs: Vec<u32>,
+    values: Vec<f64>,
+    slope_vrs: Vec<u32>,
+    slopes: Vec<f64>,
+    orders: Vec<i32>,
+}
+
+/// What an input was last set to: value, slope (0 when held) and whether it was ever given a
+/// derivative (an FMU may tell a master that interpolates from one that never does).
+#[derive(Debug, Clone, Copy)]
+struct LastSet {
+    value: f64,
+    slope: f64,
+    derivative_sent: bool,
+}
+
+impl LastSet {
+    /// What an input holds after `last` and a set of `value` with `slope` (None: an input
+    /// without derivatives), of which the derivative was sent if `sent`.
+    fn after(last: Option<LastSet>, value: f64, slope: Option<f64>, sent: bool) -> Self {
+        Self {
+            value,
+            slope: slope.unwrap_or(0.0),
+            derivative_sent: sent || last.is_some_and(|l| l.derivative_sent),
+        }
+    }
+}
+
+/// Whether an input last set to `last` must be set to `value` (it holds another value, or it
+/// ramped over the last step and so moved), and whether its `slope` (None: an input without
+/// derivatives) must be sent (it differs from zero now or did in the last step, or the input
+/// never had one).
+fn must_set(last: Option<LastSet>, value: f64, slope: Option<f64>) -> (bool, bool) {
+    match last {
+        None => (true, slope.is_some()),
+        Some(l) => (
+            l.slope != 0.0 || l.value.to_bits() != value.to_bits(),
+            slope.is_some_and(|s| s != 0.0 || l.slope != 0.0 || !l.derivative_sent),
+        ),
+    }
+}
+
 /// One run's state.
 struct Run<'m, 'a> {
     m: &'m Master<'a>,
@@ -754,10 +818,22 @@ struct Run<'m, 'a> {
     steps: u64,
     needed: Vec<bool>,
     transfers: Vec<Transfer>,
+    /// Per connection transfer, what its target was last set to.
+    transfer_set: Vec<Option<LastSet>>,
     signals: Vec<(usize, bool)>,
     /// Per signal, (t, value at t) of the last secant's far end (t NaN: none).
     signal_ahead: Vec<(f64, f64)>,
+    /// Per signal, what its input was last set to.
+    signal_set: Vec<Option<LastSet>>,
+    /// Per signal, its value and slope at the current exchange.
+    signal_now: Vec<(f64, Option<f64>)>,
+    /// The Real signals grouped by FMU; the others are set one by one.
+    signal_groups: Vec<SignalGroup>,
     sources: Vec<Source>,
+    /// The recorded Reals read from FMUs, grouped by FMU.
+    record_groups: Vec<RecordGroup>,
+    /// Per recorded source, its value read by a group at the current sample.
+    fetched: Vec<f64>,
     instances: Vec<Option<Instance>>,
     row: Vec<Sample>,
     rows: u64,
@@ -786,7 +862,7 @@ impl<'m, 'a> Run<'m, 'a> {
                 && m.variable(port)
                     .is_some_and(|v| v.variability() == Variability::Continuous)
         };
-        let transfers = order
+        let transfers: Vec<Transfer> = order
             .into_iter()
             .map(|c| {
                 let Connection { source, target, .. } = m.connections[c];
@@ -806,7 +882,7 @@ impl<'m, 'a> Run<'m, 'a> {
             .filter(|&i| needed[m.signals[i].0.fmu])
             .map(|i| (i, ramps(m.signals[i].0)))
             .collect();
-        let sources = m
+        let sources: Vec<Source> = m
             .record
             .iter()
             .map(|(_, port)| {
@@ -823,14 +899,69 @@ impl<'m, 'a> Run<'m, 'a> {
                 }
             })
             .collect();
+        let mut signal_groups: Vec<SignalGroup> = Vec::new();
+        for (k, &(i, _)) in signals.iter().enumerate() {
+            let port = m.signals[i].0;
+            if port.ty != TypeKey::Real {
+                continue;
+            }
+            let group = match signal_groups.iter().position(|g| g.fmu == port.fmu) {
+                Some(g) => &mut signal_groups[g],
+                None => {
+                    signal_groups.push(SignalGroup {
+                        fmu: port.fmu,
+                        members: Vec::new(),
+                        vrs: Vec::new(),
+                        values: Vec::new(),
+                        slope_vrs: Vec::new(),
+                        slopes: Vec::new(),
+                        orders: Vec::new(),
+                    });
+                    signal_groups.last_mut().expect("just pushed")
+                }
+            };
+            group.members.push(k);
+            let n = group.members.len();
+            group.vrs.reserve(n);
+            group.values.reserve(n);
+            group.slope_vrs.reserve(n);
+            group.slopes.reserve(n);
+            group.orders = vec![1; n];
+        }
+        let mut record_groups: Vec<RecordGroup> = Vec::new();
+        for (column, source) in sources.iter().enumerate() {
+            let Source::Port(port) = source else { continue };
+            if port.ty != TypeKey::Real {
+                continue;
+            }
+            match record_groups.iter_mut().find(|g| g.fmu == port.fmu) {
+                Some(g) => {
+                    g.vrs.push(port.vr);
+                    g.columns.push(column);
+                    g.values.push(0.0);
+                }
+                None => record_groups.push(RecordGroup {
+                    fmu: port.fmu,
+                    vrs: vec![port.vr],
+                    columns: vec![column],
+                    values: vec![0.0],
+                }),
+            }
+        }
         Ok(Self {
             m,
             e: *e,
             steps,
             needed,
+            transfer_set: vec![None; transfers.len()],
             transfers,
             signal_ahead: vec![(f64::NAN, 0.0); signals.len()],
+            signal_set: vec![None; signals.len()],
+            signal_now: vec![(0.0, None); signals.len()],
+            signal_groups,
             signals,
+            fetched: vec![0.0; sources.len()],
+            record_groups,
             sources,
             instances: Vec::new(),
             row: Vec::with_capacity(m.record.len()),
@@ -1040,7 +1171,7 @@ impl<'m, 'a> Run<'m, 'a> {
     }
 
     /// Sets every signal input at `t` (with slopes over the step for ramped inputs if
-    /// `ramp`).
+    /// `ramp`): per FMU one call for the Real values that change and one for the slopes.
     fn set_signals(&mut self, t: f64, ramp: bool) -> Result<(), MasterError> {
         let h = self.e.step;
         for k in 0..self.signals.len() {
@@ -1056,18 +1187,58 @@ impl<'m, 'a> Run<'m, 'a> {
                 self.signal_ahead[k] = ahead.map_or((f64::NAN, 0.0), |v| (t + h, v));
                 slope
             });
-            let inst = self.inst(port.fmu);
-            let r = match port.ty {
-                TypeKey::Real => inst.set_real(&[port.vr], &[value]),
-                TypeKey::Integer => inst.set_integer(&[port.vr], &[value.round() as i32]),
-                TypeKey::Boolean => inst.set_boolean(&[port.vr], &[value != 0.0]),
-                TypeKey::String => unreachable!("refused in drive()"),
-            };
-            self.check(port.fmu, t, r)?;
-            if let Some(slope) = slope {
-                let r = inst.set_real_input_derivatives(&[port.vr], &[1], &[slope]);
+            self.signal_now[k] = (value, slope);
+            if port.ty != TypeKey::Real {
+                if !must_set(self.signal_set[k], value, None).0 {
+                    continue;
+                }
+                let inst = self.inst(port.fmu);
+                let r = match port.ty {
+                    TypeKey::Integer => inst.set_integer(&[port.vr], &[value.round() as i32]),
+                    TypeKey::Boolean => inst.set_boolean(&[port.vr], &[value != 0.0]),
+                    TypeKey::Real | TypeKey::String => unreachable!("refused in drive()"),
+                };
                 self.check(port.fmu, t, r)?;
+                self.signal_set[k] = Some(LastSet::after(None, value, None, false));
             }
+        }
+        let mut groups = std::mem::take(&mut self.signal_groups);
+        let result = groups
+            .iter_mut()
+            .try_for_each(|g| self.set_signal_group(g, t));
+        self.signal_groups = groups;
+        result
+    }
+
+    /// Sets the Real signal inputs of one FMU that change (see [`must_set`]).
+    fn set_signal_group(&mut self, g: &mut SignalGroup, t: f64) -> Result<(), MasterError> {
+        g.vrs.clear();
+        g.values.clear();
+        g.slope_vrs.clear();
+        g.slopes.clear();
+        for &k in &g.members {
+            let vr = self.m.signals[self.signals[k].0].0.vr;
+            let (value, slope) = self.signal_now[k];
+            let last = self.signal_set[k];
+            let (set_value, set_slope) = must_set(last, value, slope);
+            if set_value {
+                g.vrs.push(vr);
+                g.values.push(value);
+            }
+            if let Some(slope) = slope.filter(|_| set_slope) {
+                g.slope_vrs.push(vr);
+                g.slopes.push(slope);
+            }
+            self.signal_set[k] = Some(LastSet::after(last, value, slope, set_slope));
+        }
+        let inst = self.inst(g.fmu);
+        if !g.vrs.is_empty() {
+            self.check(g.fmu, t, inst.set_real(&g.vrs, &g.values))?;
+        }
+        if !g.slope_vrs.is_empty() {
+            let orders = &g.orders[..g.slope_vrs.len()];
+            let r = inst.set_real_input_derivatives(&g.slope_vrs, orders, &g.slopes);
+            self.check(g.fmu, t, r)?;
         }
         Ok(())
     }
@@ -1158,11 +1329,17 @@ impl<'m, 'a> Run<'m, 'a> {
         let d = self.inst(target.fmu);
         match target.ty {
             TypeKey::Real => {
-                self.check(target.fmu, t, d.set_real(&[target.vr], &[value]))?;
-                if self.transfers[k].ramp {
+                let slope = self.transfers[k].ramp.then_some(slope);
+                let last = self.transfer_set[k];
+                let (set_value, set_slope) = must_set(last, value, slope);
+                if set_value {
+                    self.check(target.fmu, t, d.set_real(&[target.vr], &[value]))?;
+                }
+                if let Some(slope) = slope.filter(|_| set_slope) {
                     let r = d.set_real_input_derivatives(&[target.vr], &[1], &[slope]);
                     self.check(target.fmu, t, r)?;
                 }
+                self.transfer_set[k] = Some(LastSet::after(last, value, slope, set_slope));
             }
             TypeKey::Integer if !value.is_nan() => {
                 self.check(target.fmu, t, d.set_integer(&[target.vr], &[value as i32]))?;
@@ -1188,6 +1365,20 @@ impl<'m, 'a> Run<'m, 'a> {
     /// Reads the recorded values at `t` into `self.row`; signals at their left limit if
     /// `left` (the FMUs' values are what they are before the exchange).
     fn sample_into(&mut self, t: f64, left: bool) -> Result<(), MasterError> {
+        for g in &mut self.record_groups {
+            let inst = self.instances[g.fmu]
+                .as_ref()
+                .expect("only needed FMUs are used");
+            call(
+                &self.m.names,
+                g.fmu,
+                t,
+                inst.get_real_into(&g.vrs, &mut g.values),
+            )?;
+            for (column, value) in g.columns.iter().zip(&g.values) {
+                self.fetched[*column] = *value;
+            }
+        }
         let mut row = std::mem::take(&mut self.row);
         row.clear();
         for k in 0..self.sources.len() {
@@ -1204,11 +1395,7 @@ impl<'m, 'a> Run<'m, 'a> {
                 Source::Port(port) => {
                     let inst = self.inst(port.fmu);
                     match port.ty {
-                        TypeKey::Real => {
-                            let mut v = [0.0];
-                            self.check(port.fmu, t, inst.get_real_into(&[port.vr], &mut v))?;
-                            Sample::Real(v[0])
-                        }
+                        TypeKey::Real => Sample::Real(self.fetched[k]),
                         TypeKey::Integer => Sample::Integer(
                             self.check(port.fmu, t, inst.get_integer(&[port.vr]))?[0],
                         ),
@@ -1227,5 +1414,42 @@ impl<'m, 'a> Run<'m, 'a> {
         }
         self.row = row;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{must_set, LastSet};
+
+    #[test]
+    fn an_unchanged_held_input_is_not_set_again() {
+        let first = must_set(None, 1.5, None);
+        assert_eq!(first, (true, false));
+        let last = LastSet::after(None, 1.5, None, false);
+        assert_eq!(must_set(Some(last), 1.5, None), (false, false));
+        assert_eq!(
+            must_set(Some(last), 1.5000000000000002, None),
+            (true, false)
+        );
+        // Bit for bit: -0.0 is another value than 0.0.
+        let zero = LastSet::after(None, 0.0, None, false);
+        assert_eq!(must_set(Some(zero), -0.0, None), (true, false));
+    }
+
+    #[test]
+    fn a_ramped_input_gets_its_first_derivative_even_if_zero_and_is_set_after_a_ramp() {
+        // The first derivative is sent even when zero (the FMU learns the master ramps).
+        assert_eq!(must_set(None, 2.0, Some(0.0)), (true, true));
+        let held = LastSet::after(None, 2.0, None, false);
+        assert_eq!(must_set(Some(held), 2.0, Some(0.0)), (false, true));
+        let sent_zero = LastSet::after(Some(held), 2.0, Some(0.0), true);
+        assert_eq!(must_set(Some(sent_zero), 2.0, Some(0.0)), (false, false));
+        // A ramp moves the input over the step: value and (zero) slope are sent again.
+        let ramped = LastSet::after(Some(sent_zero), 2.0, Some(0.5), true);
+        assert_eq!(must_set(Some(ramped), 2.0, Some(0.0)), (true, true));
+        let back = LastSet::after(Some(ramped), 2.0, Some(0.0), true);
+        assert!(back.derivative_sent);
+        assert_eq!(must_set(Some(back), 2.0, Some(0.0)), (false, false));
+        assert_eq!(must_set(Some(back), 2.0, Some(-1.0)), (false, true));
     }
 }
