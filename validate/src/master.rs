@@ -274,13 +274,15 @@ pub trait Sink {
     fn columns(&mut self, names: &[String]) -> Result<(), String>;
     /// One row: the time and the recorded values in column order.
     fn row(&mut self, time: f64, values: &[Sample]) -> Result<(), String>;
-    /// Whether the sink also wants the values just before each exchange (the left limits
-    /// at t_n, with the inputs of the step that ended there), for integrals that are exact
-    /// across the jumps an exchange makes.
-    fn wants_left_limits(&self) -> bool {
-        false
+    /// The recorded values (indices into a row's values) the sink also wants just before
+    /// each exchange (the left limits at t_n, with the inputs of the step that ended there),
+    /// for integrals that are exact across the jumps an exchange makes; none by default.
+    /// Only these are read there, so an FMU none of them comes from computes nothing.
+    fn left_columns(&self) -> Vec<usize> {
+        Vec::new()
     }
-    /// The values at `time` before its exchange (only if [`Sink::wants_left_limits`]).
+    /// The values at `time` before its exchange (only if [`Sink::left_columns`] names some):
+    /// those columns hold their left limits, the others NaN.
     fn left(&mut self, _time: f64, _values: &[Sample]) -> Result<(), String> {
         Ok(())
     }
@@ -832,6 +834,10 @@ struct Run<'m, 'a> {
     sources: Vec<Source>,
     /// The recorded Reals read from FMUs, grouped by FMU.
     record_groups: Vec<RecordGroup>,
+    /// As `record_groups`, of the columns the sink wants left limits of.
+    left_groups: Vec<RecordGroup>,
+    /// Per recorded source, whether the sink wants its left limit.
+    left_wanted: Vec<bool>,
     /// Per recorded source, its value read by a group at the current sample.
     fetched: Vec<f64>,
     instances: Vec<Option<Instance>>,
@@ -962,6 +968,8 @@ impl<'m, 'a> Run<'m, 'a> {
             signals,
             fetched: vec![0.0; sources.len()],
             record_groups,
+            left_groups: Vec::new(),
+            left_wanted: vec![false; sources.len()],
             sources,
             instances: Vec::new(),
             row: Vec::with_capacity(m.record.len()),
@@ -1060,7 +1068,29 @@ impl<'m, 'a> Run<'m, 'a> {
         let h = self.e.step;
         let after_step = self.e.recording == Recording::AfterStep;
         let mut jacobi = vec![(0.0, 0.0); self.transfers.len()];
-        let left_limits = sink.wants_left_limits() && !after_step;
+        if !after_step {
+            for column in sink.left_columns() {
+                if let Some(wanted) = self.left_wanted.get_mut(column) {
+                    *wanted = true;
+                }
+            }
+            self.left_groups = self
+                .record_groups
+                .iter()
+                .filter_map(|g| {
+                    let keep: Vec<usize> = (0..g.vrs.len())
+                        .filter(|&j| self.left_wanted[g.columns[j]])
+                        .collect();
+                    (!keep.is_empty()).then(|| RecordGroup {
+                        fmu: g.fmu,
+                        vrs: keep.iter().map(|&j| g.vrs[j]).collect(),
+                        columns: keep.iter().map(|&j| g.columns[j]).collect(),
+                        values: vec![0.0; keep.len()],
+                    })
+                })
+                .collect();
+        }
+        let left_limits = self.left_wanted.contains(&true);
         for n in 0..=self.steps {
             let t = t0 + n as f64 * h;
             if left_limits && n > 0 {
@@ -1365,7 +1395,12 @@ impl<'m, 'a> Run<'m, 'a> {
     /// Reads the recorded values at `t` into `self.row`; signals at their left limit if
     /// `left` (the FMUs' values are what they are before the exchange).
     fn sample_into(&mut self, t: f64, left: bool) -> Result<(), MasterError> {
-        for g in &mut self.record_groups {
+        let groups = if left {
+            &mut self.left_groups
+        } else {
+            &mut self.record_groups
+        };
+        for g in groups {
             let inst = self.instances[g.fmu]
                 .as_ref()
                 .expect("only needed FMUs are used");
@@ -1382,6 +1417,10 @@ impl<'m, 'a> Run<'m, 'a> {
         let mut row = std::mem::take(&mut self.row);
         row.clear();
         for k in 0..self.sources.len() {
+            if left && !self.left_wanted[k] {
+                row.push(Sample::Real(f64::NAN));
+                continue;
+            }
             let sample = match &self.sources[k] {
                 Source::Signal(i, ty) => {
                     let at = if left { t.next_down() } else { t };

@@ -373,8 +373,11 @@ impl Sink for CaseSink<'_> {
         }
     }
 
-    fn wants_left_limits(&self) -> bool {
-        !self.metrics.is_empty()
+    fn left_columns(&self) -> Vec<usize> {
+        self.metrics
+            .iter()
+            .flat_map(|(_, signal, reference, _)| [*signal - 1, *reference - 1])
+            .collect()
     }
 
     fn left(&mut self, time: f64, values: &[Sample]) -> Result<(), String> {

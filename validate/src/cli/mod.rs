@@ -216,8 +216,8 @@ impl<S: quell_validate::master::Sink> quell_validate::master::Sink for Counted<'
         self.inner.row(time, values)
     }
 
-    fn wants_left_limits(&self) -> bool {
-        self.inner.wants_left_limits()
+    fn left_columns(&self) -> Vec<usize> {
+        self.inner.left_columns()
     }
 
     fn left(&mut self, time: f64, values: &[quell_validate::master::Sample]) -> Result<(), String> {
