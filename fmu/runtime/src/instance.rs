@@ -255,10 +255,17 @@ impl<M: Model> Instance<M> {
         }
     }
 
+    #[inline]
     fn expect_state(&self, func: &str, allowed: &[State]) -> Result<(), Status> {
         if allowed.contains(&self.sim.state) {
             return Ok(());
         }
+        self.wrong_state(func, allowed)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn wrong_state(&self, func: &str, allowed: &[State]) -> Result<(), Status> {
         let names: Vec<&str> = allowed.iter().map(|s| s.name()).collect();
         Err(self.fail(
             Status::Error,
@@ -484,7 +491,18 @@ impl<M: Model> Instance<M> {
 
     /// Checks that every vr names a variable of `access`; returns the first unknown one's
     /// error.
+    #[inline]
     fn check_vrs(&self, func: &str, access: Access, vrs: &[u32]) -> Result<(), Status> {
+        let index = self.layout.index();
+        if vrs.iter().all(|vr| index.slot(access, *vr).is_some()) {
+            return Ok(());
+        }
+        self.unknown_vr(func, access, vrs)
+    }
+
+    #[cold]
+    #[inline(never)]
+    fn unknown_vr(&self, func: &str, access: Access, vrs: &[u32]) -> Result<(), Status> {
         match vrs
             .iter()
             .find(|vr| self.layout.find(access, **vr).is_none())
@@ -509,11 +527,9 @@ impl<M: Model> Instance<M> {
         Ok(())
     }
 
+    #[inline]
     fn slot(&self, access: Access, vr: u32) -> usize {
-        self.layout
-            .find(access, vr)
-            .map(|(_, slot)| slot)
-            .expect("checked")
+        self.layout.index().slot(access, vr).expect("checked")
     }
 
     /// fmi2GetReal.
@@ -639,6 +655,31 @@ impl<M: Model> Instance<M> {
     /// value.
     pub fn set_real(&mut self, vrs: &[u32], value: impl Fn(usize) -> f64) -> Status {
         const FUNC: &str = "fmi2SetReal";
+        if self.sim.state == StepComplete && !self.tracing() {
+            let index = self.layout.index();
+            let accepted = vrs.iter().enumerate().all(|(k, vr)| {
+                index
+                    .slot(Access::Real, *vr)
+                    .is_some_and(|slot| self.layout.stepping_input_accepts(slot, value(k)))
+            });
+            if accepted {
+                // Inputs while stepping, every value in range: the checks below would pass.
+                let mut invalidates = false;
+                for (k, vr) in vrs.iter().enumerate() {
+                    let slot = self.slot(Access::Real, *vr);
+                    let x = value(k);
+                    if self.sim.values.reals[slot].to_bits() != x.to_bits() {
+                        invalidates |= self.layout.real_feeds_through(slot);
+                        self.sim.values.reals[slot] = x;
+                    }
+                }
+                if invalidates {
+                    self.invalidate();
+                }
+                self.sim.rates_valid = false;
+                return Status::Ok;
+            }
+        }
         let check = |v: &Variable, k: usize| {
             let x = value(k);
             if !x.is_finite() {

@@ -350,6 +350,14 @@ impl Variable {
         self
     }
 
+    /// Sets the upper bound of a Real.
+    pub fn max(mut self, hi: f64) -> Self {
+        if let Kind::Real { max, .. } = &mut self.kind {
+            *max = Some(hi);
+        }
+        self
+    }
+
     /// Declares the inputs an output depends on directly.
     pub fn depends_on(mut self, inputs: &[&str]) -> Self {
         self.depends_on = Some(inputs.iter().map(|s| s.to_string()).collect());

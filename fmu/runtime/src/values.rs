@@ -198,6 +198,9 @@ pub struct Layout {
     forbidden: [Vec<Option<&'static str>>; 3],
     /// Slots of the Real outputs.
     real_outputs: Vec<usize>,
+    /// Per Real slot: the [min, max] of an input while stepping; NaN bounds for any other
+    /// variable (whose sets take the full checks).
+    stepping_inputs: Vec<(f64, f64)>,
 }
 
 impl Layout {
@@ -234,12 +237,30 @@ impl Layout {
                 variables[index.declaration(Access::Real, slot)].causality == Causality::Output
             })
             .collect();
+        let stepping_inputs = (0..index.count(Access::Real))
+            .map(|slot| {
+                let v = &variables[index.declaration(Access::Real, slot)];
+                match v.kind {
+                    Kind::Real { min, max, .. }
+                        if v.causality == Causality::Input
+                            && set_forbidden(v, Phase::Stepping).is_none() =>
+                    {
+                        (
+                            min.unwrap_or(f64::NEG_INFINITY),
+                            max.unwrap_or(f64::INFINITY),
+                        )
+                    }
+                    _ => (f64::NAN, f64::NAN),
+                }
+            })
+            .collect();
         Ok(Self {
             variables,
             index: Arc::new(index),
             feeds_through,
             forbidden,
             real_outputs,
+            stepping_inputs,
         })
     }
 
@@ -253,6 +274,15 @@ impl Layout {
     pub fn find(&self, access: Access, vr: u32) -> Option<(usize, usize)> {
         let slot = self.index.slot(access, vr)?;
         Some((self.index.declaration(access, slot), slot))
+    }
+
+    /// Whether `x` may be set to the Real in `slot` while stepping with no further checks:
+    /// the slot is an input and `x` a finite value inside its [min, max]. False for
+    /// anything else, which the full checks then accept or refuse with a reason.
+    #[inline]
+    pub fn stepping_input_accepts(&self, slot: usize, x: f64) -> bool {
+        let (lo, hi) = self.stepping_inputs[slot];
+        x.is_finite() && x >= lo && x <= hi
     }
 
     /// Whether setting Real `slot` can change an output at once (direct feedthrough, or not
@@ -450,5 +480,31 @@ impl Values {
             }
             self.sloped = false;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{Access, Layout};
+    use crate::model::Variable;
+
+    #[test]
+    fn only_in_range_finite_inputs_skip_the_full_set_checks() {
+        let layout = Layout::new(vec![
+            Variable::real_input("u", 0, 0.0, "bounded input")
+                .min(-1.0)
+                .max(2.0),
+            Variable::real_input("y", 1, 0.0, "free input"),
+            Variable::real_output("z", 2, "output"),
+            Variable::real_parameter("k", 3, 1.0, "tunable").tunable(),
+        ])
+        .unwrap();
+        let slot = |vr| layout.index().slot(Access::Real, vr).unwrap();
+        let accepts = |vr, x| layout.stepping_input_accepts(slot(vr), x);
+        assert!(accepts(0, -1.0) && accepts(0, 2.0) && accepts(0, 0.5));
+        assert!(!accepts(0, -1.000001) && !accepts(0, 2.5));
+        assert!(accepts(1, 1e300) && !accepts(1, f64::NAN) && !accepts(1, f64::INFINITY));
+        assert!(!accepts(2, 0.0), "an output takes the full checks (and is refused)");
+        assert!(!accepts(3, 1.0), "a parameter takes the full checks (and retunes)");
     }
 }
