@@ -1414,11 +1414,12 @@ impl<'m, 'a> Run<'m, 'a> {
                 self.fetched[*column] = *value;
             }
         }
+        // The row is overwritten in place (it has one sample per source after the first).
         let mut row = std::mem::take(&mut self.row);
-        row.clear();
-        for k in 0..self.sources.len() {
+        row.resize(self.sources.len(), Sample::Real(0.0));
+        for (k, slot) in row.iter_mut().enumerate() {
             if left && !self.left_wanted[k] {
-                row.push(Sample::Real(f64::NAN));
+                *slot = Sample::Real(f64::NAN);
                 continue;
             }
             let sample = match &self.sources[k] {
@@ -1449,7 +1450,7 @@ impl<'m, 'a> Run<'m, 'a> {
                     }
                 }
             };
-            row.push(sample);
+            *slot = sample;
         }
         self.row = row;
         Ok(())

@@ -413,12 +413,16 @@ impl Sink for CaseSink<'_> {
             self.rows += 1;
             return Ok(());
         }
-        let mut row = Vec::with_capacity(values.len() + 1);
+        // The last row's buffer is reused unless it went into the kept trace.
+        let mut row = self
+            .last
+            .take()
+            .unwrap_or_else(|| Vec::with_capacity(values.len() + 1));
+        row.clear();
         row.push(time);
         row.extend(values.iter().map(Sample::number));
         if self.rows.is_multiple_of(self.keep_stride) {
             self.kept.rows.push(row);
-            self.last = None;
         } else {
             self.last = Some(row);
         }
