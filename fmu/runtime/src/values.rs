@@ -504,7 +504,13 @@ mod tests {
         assert!(accepts(0, -1.0) && accepts(0, 2.0) && accepts(0, 0.5));
         assert!(!accepts(0, -1.000001) && !accepts(0, 2.5));
         assert!(accepts(1, 1e300) && !accepts(1, f64::NAN) && !accepts(1, f64::INFINITY));
-        assert!(!accepts(2, 0.0), "an output takes the full checks (and is refused)");
-        assert!(!accepts(3, 1.0), "a parameter takes the full checks (and retunes)");
+        assert!(
+            !accepts(2, 0.0),
+            "an output takes the full checks (and is refused)"
+        );
+        assert!(
+            !accepts(3, 1.0),
+            "a parameter takes the full checks (and retunes)"
+        );
     }
 }
