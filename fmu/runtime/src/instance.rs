@@ -655,47 +655,35 @@ impl<M: Model> Instance<M> {
     /// value.
     pub fn set_real(&mut self, vrs: &[u32], value: impl Fn(usize) -> f64) -> Status {
         const FUNC: &str = "fmi2SetReal";
-        if self.sim.state == StepComplete && !self.tracing() {
-            let index = self.layout.index();
-            let accepted = vrs.iter().enumerate().all(|(k, vr)| {
+        // Inputs set while stepping to finite values in range pass every check below.
+        let index = self.layout.index();
+        let plain_inputs = self.sim.state == StepComplete
+            && !self.tracing()
+            && vrs.iter().enumerate().all(|(k, vr)| {
                 index
                     .slot(Access::Real, *vr)
                     .is_some_and(|slot| self.layout.stepping_input_accepts(slot, value(k)))
             });
-            if accepted {
-                // Inputs while stepping, every value in range: the checks below would pass.
-                let mut invalidates = false;
-                for (k, vr) in vrs.iter().enumerate() {
-                    let slot = self.slot(Access::Real, *vr);
-                    let x = value(k);
-                    if self.sim.values.reals[slot].to_bits() != x.to_bits() {
-                        invalidates |= self.layout.real_feeds_through(slot);
-                        self.sim.values.reals[slot] = x;
-                    }
+        let (tunes, previous) = if plain_inputs {
+            (false, None)
+        } else {
+            let check = |v: &Variable, k: usize| {
+                let x = value(k);
+                if !x.is_finite() {
+                    return Some(format!("value {x} is not a finite number"));
                 }
-                if invalidates {
-                    self.invalidate();
-                }
-                self.sim.rates_valid = false;
-                return Status::Ok;
-            }
-        }
-        let check = |v: &Variable, k: usize| {
-            let x = value(k);
-            if !x.is_finite() {
-                return Some(format!("value {x} is not a finite number"));
-            }
-            let Kind::Real { min, max, .. } = v.kind else {
-                return None;
+                let Kind::Real { min, max, .. } = v.kind else {
+                    return None;
+                };
+                (min.is_some_and(|lo| x < lo) || max.is_some_and(|hi| x > hi))
+                    .then(|| format!("value {x} is outside {}", range_text(min, max)))
             };
-            (min.is_some_and(|lo| x < lo) || max.is_some_and(|hi| x > hi))
-                .then(|| format!("value {x} is outside {}", range_text(min, max)))
+            let tunes = match self.check_set(FUNC, Access::Real, vrs, check) {
+                Ok(t) => t,
+                Err(s) => return s,
+            };
+            (tunes, tunes.then(|| self.sim.values.clone()))
         };
-        let tunes = match self.check_set(FUNC, Access::Real, vrs, check) {
-            Ok(t) => t,
-            Err(s) => return s,
-        };
-        let previous = tunes.then(|| self.sim.values.clone());
         let mut invalidates = false;
         for (k, vr) in vrs.iter().enumerate() {
             let slot = self.slot(Access::Real, *vr);
