@@ -5,11 +5,11 @@
 //! integrates all the blocks' states as one system with the adaptive Dormand-Prince 5(4)
 //! integrator at a tight tolerance; dead times are exact by the method of steps: the
 //! integration advances in intervals no longer than the shortest dead time, so every delayed
-//! value it needs lies in the already computed past, kept as a dense history (cubic
-//! interpolation on samples a fraction of the fastest time constant apart). Integration
-//! intervals end at every discontinuity of the signals and at its echoes through the dead
-//! times, where the history keeps both one-sided values; within an interval everything is
-//! smooth. Nothing here knows about communication steps: the result is the loop's
+//! value it needs lies in the already computed past, kept as a dense history (degree-5
+//! Lagrange interpolation on samples a fifth of the fastest time constant, and 1/40 of the
+//! shortest period of the signals, apart). Integration intervals end at every discontinuity
+//! of the signals and at its echoes through the dead times, where the history keeps both
+//! one-sided values; within an interval everything is smooth. Nothing here knows about communication steps: the result is the loop's
 //! continuous-time solution to the integrator's tolerance.
 
 use crate::error::DesignError;
@@ -337,21 +337,25 @@ pub struct Run {
     pub integrals: Vec<[f64; 2]>,
 }
 
-/// The history of one line's channels: samples in time order, a repeated time marking a
-/// jump (left value, then right value).
+/// Where the lookups of one group of lines last landed (lookups move forward with time, a
+/// little back within a step) and the Lagrange denominators 1/Π_{b≠a}(t_a − t_b) of their
+/// last window (first and last sample): lookups within a step share the window, and sample
+/// times never change once recorded.
+#[derive(Debug, Clone, Default)]
+struct Cursor {
+    sample: std::cell::Cell<usize>,
+    window: std::cell::Cell<Option<(usize, usize, [f64; HISTORY_POINTS])>>,
+}
+
+/// The history of every line's channels, recorded together: samples in time order, a
+/// repeated time marking a jump (left value, then right value); each sample holds all
+/// channels, `width` of them, in line order.
 #[derive(Debug, Clone, Default)]
 struct History {
     times: Vec<f64>,
     values: Vec<f64>,
-    channels: usize,
+    width: usize,
     initial: Vec<f64>,
-    /// Where the last lookup landed (lookups move forward with time, a little back within
-    /// a step): the next search starts there.
-    cursor: std::cell::Cell<usize>,
-    /// The last interpolation window (first and last sample) and its Lagrange denominators
-    /// 1/Π_{b≠a}(t_a − t_b): lookups within a step share the window, and sample times never
-    /// change once recorded.
-    window: std::cell::Cell<Option<(usize, usize, [f64; 4])>>,
 }
 
 impl History {
@@ -361,9 +365,9 @@ impl History {
     }
 
     /// The last sample with time ≤ s (the right value at a jump), given times[0] ≤ s.
-    fn index(&self, s: f64) -> usize {
+    fn index(&self, s: f64, cursor: &Cursor) -> usize {
         let n = self.times.len();
-        let mut j = self.cursor.get().min(n - 1);
+        let mut j = cursor.sample.get().min(n - 1);
         if self.times[j] > s {
             let back = j.saturating_sub(8);
             if self.times[back] <= s {
@@ -383,68 +387,85 @@ impl History {
                 j = self.times.partition_point(|t| *t <= s) - 1;
             }
         }
-        self.cursor.set(j);
+        cursor.sample.set(j);
         j
     }
 
-    /// The channels at time `s` (right-continuous at jumps), by cubic interpolation on the
-    /// samples of the smooth piece that holds `s`.
-    fn at(&self, s: f64, out: &mut [f64]) {
+    /// The channels `channels` at time `s` (right-continuous at jumps), by Lagrange
+    /// interpolation of degree up to [`HISTORY_POINTS`] − 1 on the samples of the smooth
+    /// piece that holds `s`.
+    fn at(&self, s: f64, channels: std::ops::Range<usize>, cursor: &Cursor, out: &mut [f64]) {
         let n = self.times.len();
         if n == 0 || s < self.times[0] {
-            out.copy_from_slice(&self.initial);
+            out.copy_from_slice(&self.initial[channels]);
             return;
         }
-        let j = self.index(s);
-        let c = self.channels;
+        let j = self.index(s, cursor);
+        let c = self.width;
         if j + 1 == n || self.times[j] == s {
-            out.copy_from_slice(&self.values[j * c..(j + 1) * c]);
+            out.copy_from_slice(&self.values[j * c + channels.start..j * c + channels.end]);
             return;
         }
         // The smooth piece around [t_j, t_{j+1}]: samples with strictly increasing times
-        // (a repeated time is a jump); up to four of them, centred on the interval.
+        // (a repeated time is a jump); up to HISTORY_POINTS of them, centred on the interval.
+        const HALF: usize = HISTORY_POINTS / 2;
         let mut p0 = j;
-        while p0 > 0 && self.times[p0 - 1] < self.times[p0] && j - p0 < 3 {
+        while p0 > 0 && self.times[p0 - 1] < self.times[p0] && j - p0 < HISTORY_POINTS - 1 {
             p0 -= 1;
         }
         let mut p1 = j + 1;
-        while p1 + 1 < n && self.times[p1 + 1] > self.times[p1] && p1 - j < 3 {
+        while p1 + 1 < n && self.times[p1 + 1] > self.times[p1] && p1 - j < HISTORY_POINTS - 1 {
             p1 += 1;
         }
-        let lo = j.saturating_sub(1).max(p0);
-        let hi = (lo + 3).min(p1);
-        let lo = hi.saturating_sub(3).max(p0);
-        let inverse = match self.window.get() {
+        let lo = (j + 1).saturating_sub(HALF).max(p0);
+        let hi = (lo + HISTORY_POINTS - 1).min(p1);
+        let lo = (hi + 1).saturating_sub(HISTORY_POINTS).max(p0);
+        let m = hi - lo + 1;
+        let times = &self.times[lo..=hi];
+        let inverse = match cursor.window.get() {
             Some((w_lo, w_hi, inverse)) if (w_lo, w_hi) == (lo, hi) => inverse,
             _ => {
-                let mut inverse = [0.0; 4];
-                for (c, a) in inverse.iter_mut().zip(lo..=hi) {
-                    let denominator: f64 = (lo..=hi)
-                        .filter(|b| *b != a)
-                        .map(|b| self.times[a] - self.times[b])
-                        .product();
-                    *c = 1.0 / denominator;
+                let mut inverse = [0.0; HISTORY_POINTS];
+                for (a, inv) in inverse.iter_mut().enumerate().take(m) {
+                    let mut denominator = 1.0;
+                    for (b, tb) in times.iter().enumerate() {
+                        if b != a {
+                            denominator *= times[a] - tb;
+                        }
+                    }
+                    *inv = 1.0 / denominator;
                 }
-                self.window.set(Some((lo, hi, inverse)));
+                cursor.window.set(Some((lo, hi, inverse)));
                 inverse
             }
         };
-        let mut weights = [0.0; 4];
-        for ((w, c), a) in weights.iter_mut().zip(&inverse).zip(lo..=hi) {
-            *w = c
-                * (lo..=hi)
-                    .filter(|b| *b != a)
-                    .map(|b| s - self.times[b])
-                    .product::<f64>();
+        // weight_a = inverse_a · Π_{b≠a}(s − t_b), from prefix and suffix products.
+        let mut weights = [0.0; HISTORY_POINTS];
+        let mut prefix = 1.0;
+        for (a, w) in weights.iter_mut().enumerate().take(m) {
+            *w = inverse[a] * prefix;
+            prefix *= s - times[a];
         }
-        for (ch, o) in out.iter_mut().enumerate() {
-            *o = (lo..=hi)
-                .zip(&weights)
-                .map(|(a, w)| w * self.values[a * c + ch])
-                .sum();
+        let mut suffix = 1.0;
+        for a in (0..m).rev() {
+            weights[a] *= suffix;
+            suffix *= s - times[a];
+        }
+        out.fill(0.0);
+        for (a, w) in weights.iter().enumerate().take(m) {
+            let at = (lo + a) * c + channels.start;
+            for (o, v) in out.iter_mut().zip(&self.values[at..at + channels.len()]) {
+                *o += w * v;
+            }
         }
     }
 }
+
+/// Most samples a history lookup interpolates (degree 5): with 40 samples per period of a
+/// sinusoid the interpolation error is below 1e-7 of its amplitude (4.9e-3·(ωΔ)⁶; 4e-7 in
+/// the three intervals next to a jump, where the window is one-sided), against 1.4e-5 for a
+/// cubic.
+const HISTORY_POINTS: usize = 6;
 
 /// Evaluation scratch for every block.
 struct Scratch {
@@ -714,9 +735,12 @@ struct Runner<'a> {
     dx: Rows,
     entering: Rows,
     probes: Rows,
-    /// (delay, channels) of every line, in order.
-    lines: Vec<(f64, usize)>,
-    histories: Vec<History>,
+    /// Adjacent lines with one dead time, as (delay, their channels), in order; lines
+    /// without dead time are solved instantly and not looked up.
+    groups: Vec<(f64, std::ops::Range<usize>)>,
+    cursors: Vec<Cursor>,
+    history: History,
+    entering_values: Vec<f64>,
     signal: &'a dyn Fn(usize, f64) -> f64,
     v: Vec<f64>,
     quadratures: &'a [Quadrature],
@@ -742,10 +766,10 @@ impl Runner<'_> {
             self.signals_at = t;
         }
         if self.delayed_at.to_bits() != t.to_bits() {
-            let mut at = l.states + l.signals;
-            for ((delay, c), h) in self.lines.iter().zip(&self.histories) {
-                h.at(t - delay, &mut self.v[at..at + c]);
-                at += c;
+            let base = l.states + l.signals;
+            for ((delay, channels), cursor) in self.groups.iter().zip(&self.cursors) {
+                let out = &mut self.v[base + channels.start..base + channels.end];
+                self.history.at(t - delay, channels.clone(), cursor, out);
             }
             self.delayed_at = t;
         }
@@ -767,13 +791,8 @@ impl Runner<'_> {
     /// Records what enters the lines at `t` and returns the probes (after [`Runner::fill`]).
     fn record(&mut self, t: f64) -> Vec<f64> {
         let l = &self.linear;
-        let mut entering = vec![0.0; l.lines_len];
-        self.entering.product(&self.v, &mut entering);
-        let mut at = 0;
-        for ((_, c), h) in self.lines.iter().zip(&mut self.histories) {
-            h.push(t, &entering[at..at + c]);
-            at += c;
-        }
+        self.entering.product(&self.v, &mut self.entering_values);
+        self.history.push(t, &self.entering_values);
         // A new sample can change the interpolation near it.
         self.delayed_at = f64::NAN;
         let mut probes = vec![0.0; l.probe_count];
@@ -1019,7 +1038,9 @@ pub fn simulate_with(
         .iter()
         .map(LtiBlock::fastest_time_constant)
         .fold(f64::INFINITY, f64::min);
-    let spacing = (0.1 * fastest)
+    // A fifth of the fastest time constant: the history's interpolation error on a decay
+    // e^{−t/τ} is 4.9e-3·(Δ/τ)⁶ ≈ 3e-7 of it.
+    let spacing = (0.2 * fastest)
         .min(span / 2000.0)
         .min(settings.spacing.unwrap_or(f64::INFINITY))
         .min(min_delay)
@@ -1042,32 +1063,36 @@ pub fn simulate_with(
     for (b, block) in lp.blocks.iter().enumerate() {
         x[m.offsets[b]..m.offsets[b + 1]].copy_from_slice(&block.x0);
     }
-    let lines: Vec<(f64, usize)> = lp
-        .blocks
-        .iter()
-        .flat_map(|b| b.lines().iter().map(|l| (l.delay, l.sources.len())))
-        .collect();
-    let histories = lp
-        .blocks
-        .iter()
-        .flat_map(|b| {
-            b.lines().iter().map(|l| History {
-                channels: l.sources.len(),
-                initial: l.initial.clone(),
-                ..History::default()
-            })
-        })
-        .collect();
+    let mut groups: Vec<(f64, std::ops::Range<usize>)> = Vec::new();
+    let mut initial = Vec::new();
+    for line in lp.blocks.iter().flat_map(|b| b.lines()) {
+        let channels = initial.len()..initial.len() + line.sources.len();
+        initial.extend_from_slice(&line.initial);
+        match groups.last_mut() {
+            Some((delay, range)) if *delay == line.delay && range.end == channels.start => {
+                range.end = channels.end;
+            }
+            _ => groups.push((line.delay, channels)),
+        }
+    }
+    groups.retain(|(delay, _)| *delay > 0.0);
     let cols = linear.cols;
     let probe_count = linear.probe_count;
-    debug_assert_eq!(linear.channels, lines.iter().map(|l| l.1).sum::<usize>());
+    debug_assert_eq!(linear.channels, initial.len());
+    let history = History {
+        width: initial.len(),
+        initial,
+        ..History::default()
+    };
     let mut r = Runner {
         dx: Rows::sparse(&linear.dx, cols),
         entering: Rows::sparse(&linear.entering, cols),
         probes: Rows::sparse(&linear.probes, cols),
+        entering_values: vec![0.0; linear.lines_len],
         linear,
-        lines,
-        histories,
+        cursors: groups.iter().map(|_| Cursor::default()).collect(),
+        groups,
+        history,
         signal,
         v: vec![0.0; cols],
         quadratures,
@@ -1131,6 +1156,63 @@ pub fn simulate_with(
 mod tests {
     use super::*;
     use crate::tf::TransferFunction;
+
+    #[test]
+    fn the_history_interpolates_a_sinusoid_sampled_forty_times_a_period_to_1e_7() {
+        // Two channels: sin and cos of 100 Hz over ten periods, sampled 40 times a period,
+        // with a jump in the cosine channel at t = 0.05 (both sides recorded).
+        let omega = 2.0 * std::f64::consts::PI * 100.0;
+        let dt = 0.01 / 40.0;
+        let jump = 0.05;
+        let mut h = History {
+            width: 2,
+            initial: vec![0.0, 0.0],
+            ..History::default()
+        };
+        let channel = |t: f64, after: bool| {
+            let step = if after { 1.0 } else { 0.0 };
+            [(omega * t).sin(), (omega * t).cos() + step]
+        };
+        for k in 0..=400 {
+            let t = k as f64 * dt;
+            if (t - jump).abs() < 1e-12 {
+                h.push(jump, &channel(jump, false));
+                h.push(jump, &channel(jump, true));
+            } else {
+                h.push(t, &channel(t, t > jump));
+            }
+        }
+        let cursor = Cursor::default();
+        let (mut worst, mut inside): (f64, f64) = (0.0, 0.0);
+        let mut out = [0.0; 2];
+        for k in 0..4000 {
+            let s = 0.1 * (k as f64 + 0.5) / 4000.0;
+            h.at(s, 0..2, &cursor, &mut out);
+            let want = channel(s, s >= jump);
+            let error = (out[0] - want[0]).abs().max((out[1] - want[1]).abs());
+            worst = worst.max(error);
+            // Three samples from either end of a smooth piece, the window is centred.
+            if (s - jump).abs() > 3.0 * dt && s > 3.0 * dt && s < 0.1 - 3.0 * dt {
+                inside = inside.max(error);
+            }
+            // One channel alone reads the same value.
+            let mut single = [0.0];
+            h.at(s, 1..2, &cursor, &mut single);
+            assert_eq!(single[0], out[1], "at {s}");
+        }
+        // A cubic on the same samples is 1.4e-5 off.
+        assert!(inside < 1e-7, "error {inside:e} with centred windows");
+        assert!(
+            worst < 4e-7,
+            "error {worst:e} next to the jump and the ends"
+        );
+        h.at(-1.0, 0..2, &cursor, &mut out);
+        assert_eq!(
+            out,
+            [0.0, 0.0],
+            "the initial values before the first sample"
+        );
+    }
 
     fn lag(k: f64, t: f64) -> StateSpace {
         TransferFunction::new("G", &[k], &[t, 1.0], 0.0)

@@ -341,8 +341,8 @@ pub fn reference_metrics(
         start: scenario.start,
         stop: scenario.stop,
         tolerance: TOLERANCE,
-        // Forty samples per period of the fastest sinusoid keep the cubic history
-        // interpolation well inside the tolerance.
+        // Forty samples per period of the fastest sinusoid keep the degree-5 history
+        // interpolation within 1e-7 of its amplitude.
         spacing: signal_list
             .iter()
             .filter_map(|(_, s)| s.shortest_period())
