@@ -927,12 +927,14 @@ impl<'m, 'a> Run<'m, 'a> {
                 }
             };
             group.members.push(k);
-            let n = group.members.len();
-            group.vrs.reserve(n);
-            group.values.reserve(n);
-            group.slope_vrs.reserve(n);
-            group.slopes.reserve(n);
-            group.orders = vec![1; n];
+        }
+        for g in &mut signal_groups {
+            let n = g.members.len();
+            g.vrs.reserve(n);
+            g.values.reserve(n);
+            g.slope_vrs.reserve(n);
+            g.slopes.reserve(n);
+            g.orders = vec![1; n];
         }
         let mut record_groups: Vec<RecordGroup> = Vec::new();
         for (column, source) in sources.iter().enumerate() {
