@@ -28,6 +28,12 @@ fn inverted_decoupling_keeps_xb_still_under_a_dead_time_mismatch_on_the_other_lo
         let r = reference_metrics(&s, c, &fmus).unwrap();
         let xb = r["XB"].iae;
         assert!(xb < 2e-6, "{case}: X_B IAE {xb:e}, expected 0");
+        // ∫e² of a vanishing error may round below zero; its RMSE is still a number ≥ 0.
+        let rmse = r["XB"].rmse;
+        assert!(
+            (0.0..2e-7).contains(&rmse),
+            "{case}: X_B RMSE {rmse:e}, expected 0"
+        );
         let h = s.run_case(c, &fmus, &RunOptions::default()).unwrap();
         let h2 = s.run_case(c, &fmus, &RunOptions::at(s.step / 2.0)).unwrap();
         let xd = r["XD"].iae;

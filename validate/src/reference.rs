@@ -414,7 +414,9 @@ pub fn reference_metrics(
         if let Some(mut metrics) = acc.finish() {
             // The integrals to the tolerance, not by the trapezoid over the samples.
             if let Some(k) = quadratures.iter().position(|q| q.signal == 2 * m_index) {
-                let [iae, ise] = run.integrals[k];
+                // Both integrands are ≥ 0; an integral of a vanishing error can come out a
+                // rounding below zero (the integrator's weights are not all positive).
+                let [iae, ise] = run.integrals[k].map(|v| v.max(0.0));
                 let (from, to) = windows[m_index];
                 metrics.iae = iae;
                 metrics.ise = ise;
