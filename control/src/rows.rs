@@ -17,7 +17,7 @@ pub(crate) fn row_major(m: &DMatrix<f64>) -> Vec<f64> {
 }
 
 /// Row widths with a fixed-width dense sum.
-const FIXED_WIDTHS: usize = 8;
+const FIXED_WIDTHS: usize = 16;
 
 /// A matrix prepared for products with vectors.
 #[derive(Debug, Clone, PartialEq)]
@@ -32,7 +32,7 @@ pub(crate) enum Rows {
 }
 
 impl Rows {
-    /// `m` in the faster form: dense when its rows have at most 8 entries (a fixed-width sum
+    /// `m` in the faster form: dense when its rows have at most 16 entries (a fixed-width sum
     /// costs less than walking even one non-zero per row), otherwise sparse when at most a
     /// third of it is non-zero, or half from 64 entries on.
     pub(crate) fn of(m: &DMatrix<f64>) -> Self {
@@ -89,6 +89,14 @@ impl Rows {
                 6 => dense::<6, ADD>(values, v, out),
                 7 => dense::<7, ADD>(values, v, out),
                 8 => dense::<8, ADD>(values, v, out),
+                9 => dense::<9, ADD>(values, v, out),
+                10 => dense::<10, ADD>(values, v, out),
+                11 => dense::<11, ADD>(values, v, out),
+                12 => dense::<12, ADD>(values, v, out),
+                13 => dense::<13, ADD>(values, v, out),
+                14 => dense::<14, ADD>(values, v, out),
+                15 => dense::<15, ADD>(values, v, out),
+                16 => dense::<16, ADD>(values, v, out),
                 k => {
                     for (i, o) in out.iter_mut().enumerate() {
                         // Rows by offset, not chunks_exact: that divides on every call.
