@@ -6,7 +6,8 @@
 //! get every Real output, step: what a master does), and for the nonlinear FMUs the internal
 //! integrator steps per doStep (the `internal_steps` variable) and ns per internal step. Each
 //! figure is the best of 5 runs (noise only adds time). Needs the packaged FMUs (scripts/package.sh);
-//! `QUELL_BENCH_FILTER=MIMO` runs only the kinds whose label contains the text.
+//! `QUELL_BENCH_FILTER=MIMO` runs only the kinds whose label contains the text;
+//! `QUELL_BENCH_FMUS=dir` takes the FMUs from `dir`.
 
 use quell_modeldescription::{Causality, Variability};
 use quell_validate::import::{Fmu, Instance};
@@ -180,7 +181,11 @@ fn time_per(iterations: usize, mut f: impl FnMut(usize)) -> f64 {
 }
 
 fn main() {
-    let dir = root().join("target/fmus");
+    // QUELL_BENCH_FMUS=dir benchmarks the FMUs of another build (one with line tables, for
+    // a profiler).
+    let dir = std::env::var_os("QUELL_BENCH_FMUS")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root().join("target/fmus"));
     println!("| FMU kind | FMU | doStep ns | setReal ns | getReal ns | exchange step ns | internal steps per doStep | ns per internal step |");
     println!("|---|---|---:|---:|---:|---:|---:|---:|");
     // QUELL_BENCH_FILTER=text runs only the kinds whose label contains it.
