@@ -166,3 +166,20 @@ fn bad_expressions_are_refused_with_the_reason() {
         "{e}"
     );
 }
+
+#[test]
+fn an_output_that_is_a_bare_state_is_recognised_and_no_other() {
+    let bare = ExpressionModel::new(&cstr_spec()).unwrap();
+    assert_eq!(bare.output_state(0), Some((1, 1.0)));
+    assert_eq!(bare.output_state(1), None);
+    for h in ["2*x2", "x2 + 0", "Da", "x1*x2"] {
+        let mut spec = cstr_spec();
+        spec.h = vec![h.to_string()];
+        let m = ExpressionModel::new(&spec).unwrap();
+        assert_eq!(m.output_state(0), None, "h = {h}");
+        // Differentiation still gives the derivative the expression has.
+        let x = [0.4, 0.7];
+        let lf: f64 = lie_f(&m, &x, 0, 1);
+        assert!(lf.is_finite(), "h = {h}: L_f h = {lf}");
+    }
+}

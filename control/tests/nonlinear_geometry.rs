@@ -266,3 +266,87 @@ fn undefined_relative_degrees_and_unstable_zero_dynamics_are_refused() {
     let e = check_minimum_phase(&bad).unwrap_err().to_string();
     assert!(e.contains("zero dynamics") && e.contains("0.5"), "{e}");
 }
+
+/// `M` with its outputs' state shortcut hidden: every Lie derivative by differentiation.
+struct Differentiated<M>(M);
+
+impl<M: ControlAffine> ControlAffine for Differentiated<M> {
+    fn states(&self) -> Vec<String> {
+        self.0.states()
+    }
+    fn inputs(&self) -> Vec<String> {
+        self.0.inputs()
+    }
+    fn outputs(&self) -> Vec<String> {
+        self.0.outputs()
+    }
+    fn f<T: quell_control::nonlinear::Scalar>(
+        &self,
+        x: &[T],
+    ) -> quell_control::nonlinear::Values<T> {
+        self.0.f(x)
+    }
+    fn g<T: quell_control::nonlinear::Scalar>(
+        &self,
+        x: &[T],
+        j: usize,
+    ) -> quell_control::nonlinear::Values<T> {
+        self.0.g(x, j)
+    }
+    fn h<T: quell_control::nonlinear::Scalar>(
+        &self,
+        x: &[T],
+    ) -> quell_control::nonlinear::Values<T> {
+        self.0.h(x)
+    }
+    fn output<T: quell_control::nonlinear::Scalar>(&self, x: &[T], i: usize) -> T {
+        self.0.output(x, i)
+    }
+}
+
+/// Every Lie derivative of `m` equals, bit for bit, the one differentiation gives.
+fn shortcut_matches_differentiation<M: ControlAffine>(m: M, lo: &[f64], hi: &[f64]) {
+    let outputs = m.outputs().len();
+    let inputs = m.inputs().len();
+    assert!(
+        (0..outputs).all(|i| m.output_state(i).is_some()),
+        "every output of this model is a state"
+    );
+    let plain = Differentiated(m);
+    let m = &plain.0;
+    for x in grid(lo, hi, 5) {
+        let v: Vec<f64> = (0..x.len()).map(|k| 0.3 - 0.7 * k as f64).collect();
+        for i in 0..outputs {
+            let same = |a: f64, b: f64, what: &str| {
+                assert_eq!(
+                    a.to_bits(),
+                    b.to_bits(),
+                    "{what} of output {i} at {x:?}: {a} vs {b}"
+                )
+            };
+            same(
+                lie_along(m, &x, &v, i),
+                lie_along(&plain, &x, &v, i),
+                "L_v h",
+            );
+            for k in 0..=3 {
+                same(lie_f(m, &x, i, k), lie_f(&plain, &x, i, k), "L_f^k h");
+                for j in 0..inputs {
+                    same(
+                        lie_g_lie_f(m, &x, i, j, k),
+                        lie_g_lie_f(&plain, &x, i, j, k),
+                        "L_g L_f^k h",
+                    );
+                }
+            }
+        }
+    }
+}
+
+#[test]
+fn lie_derivatives_of_state_outputs_skip_differentiation_and_keep_every_bit() {
+    shortcut_matches_differentiation(TestProblemC, &[-1.0, -1.0], &[1.0, 1.0]);
+    shortcut_matches_differentiation(Cstr::default(), &[0.0, -0.5], &[0.99, 3.0]);
+    shortcut_matches_differentiation(Fermenter::default(), &[-0.2, -0.2], &[0.2, 0.2]);
+    shortcut_matches_differentiation(QuadrupleTank::default(), &[1.0; 4], &[20.0; 4]);
+}

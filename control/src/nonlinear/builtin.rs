@@ -270,6 +270,9 @@ impl ControlAffine for Builtin {
     fn output<T: Scalar>(&self, x: &[T], i: usize) -> T {
         dispatch!(self, m => m.output(x, i))
     }
+    fn output_state(&self, i: usize) -> Option<(usize, f64)> {
+        dispatch!(self, m => m.output_state(i))
+    }
     fn derivative(&self, x: &[f64], v: &[f64]) -> Values<f64> {
         // One dispatch, and f and g of the model compiled together.
         dispatch!(self, m => m.derivative(x, v))

@@ -539,4 +539,10 @@ impl ControlAffine for ExpressionModel {
         let v = self.table(x);
         self.h.iter().map(|e| e.eval(&v)).collect()
     }
+    fn output_state(&self, i: usize) -> Option<(usize, f64)> {
+        match self.h.get(i)?.ops.as_slice() {
+            [Op::Var(k)] if *k < self.spec.states.len() => Some((*k, 1.0)),
+            _ => None,
+        }
+    }
 }

@@ -74,9 +74,17 @@ fn lf0<M: ControlAffine, T: Scalar>(m: &M, x: &[T], i: usize) -> T {
     m.output(x, i)
 }
 
+/// c·v_k when output `i` is c·x_k (see [`ControlAffine::output_state`]): L_v h_i without
+/// differentiating.
+fn along_state<M: ControlAffine, T: Scalar>(m: &M, v: &[T], i: usize) -> Option<T> {
+    let (k, gain) = m.output_state(i)?;
+    let vk = *v.get(k)?;
+    Some(if gain == 1.0 { vk } else { vk * T::from(gain) })
+}
+
 fn lf1<M: ControlAffine, T: Scalar>(m: &M, x: &[T], i: usize) -> T {
     let v = m.f(x);
-    directional(x, &v, |y| lf0(m, y, i))
+    along_state(m, &v, i).unwrap_or_else(|| directional(x, &v, |y| lf0(m, y, i)))
 }
 
 fn lf2<M: ControlAffine, T: Scalar>(m: &M, x: &[T], i: usize) -> T {
@@ -97,7 +105,7 @@ fn lf4<M: ControlAffine, T: Scalar>(m: &M, x: &[T], i: usize) -> T {
 /// L_v h_i(x), the derivative of output i along a given vector `v` at x (with v = f(x), the
 /// same value as L_f h_i; with v = g_j(x), as L_{g_j} h_i).
 pub fn lie_along<M: ControlAffine, T: Scalar>(m: &M, x: &[T], v: &[T], i: usize) -> T {
-    directional(x, v, |y| lf0(m, y, i))
+    along_state(m, v, i).unwrap_or_else(|| directional(x, v, |y| lf0(m, y, i)))
 }
 
 /// L_f^k h_i(x) for k ≤ [`MAX_ORDER`].
@@ -115,6 +123,11 @@ pub fn lie_f<M: ControlAffine, T: Scalar>(m: &M, x: &[T], i: usize, k: usize) ->
 /// L_{g_j} L_f^k h_i(x) for k < [`MAX_ORDER`].
 pub fn lie_g_lie_f<M: ControlAffine, T: Scalar>(m: &M, x: &[T], i: usize, j: usize, k: usize) -> T {
     let v = m.g(x, j);
+    if k == 0 {
+        if let Some(value) = along_state(m, &v, i) {
+            return value;
+        }
+    }
     directional(x, &v, |y| lie_f(m, y, i, k))
 }
 

@@ -47,6 +47,13 @@ pub trait ControlAffine {
         self.h(x)[i]
     }
 
+    /// `Some((k, c))` when output `i` is a state times a constant, h_i(x) = c·x_k: its Lie
+    /// derivative along any v is then c·v_k, which [`lie`] takes without differentiating
+    /// (the value differentiation gives).
+    fn output_state(&self, _i: usize) -> Option<(usize, f64)> {
+        None
+    }
+
     /// ẋ for state `x` and inputs `v` (plain numbers).
     fn derivative(&self, x: &[f64], v: &[f64]) -> Values<f64> {
         let mut dx = self.f(x);

@@ -40,6 +40,9 @@ impl ControlAffine for TestProblemC {
     fn output<T: Scalar>(&self, x: &[T], _i: usize) -> T {
         x[1]
     }
+    fn output_state(&self, _i: usize) -> Option<(usize, f64)> {
+        Some((1, 1.0))
+    }
 }
 
 /// The dimensionless CSTR [Henson1997] of §7.4.2 with the parameter B of §7.4.2.3 and §9.4:
@@ -110,6 +113,9 @@ impl ControlAffine for Cstr {
     }
     fn output<T: Scalar>(&self, x: &[T], _i: usize) -> T {
         x[1]
+    }
+    fn output_state(&self, _i: usize) -> Option<(usize, f64)> {
+        Some((1, 1.0))
     }
 }
 
@@ -192,6 +198,9 @@ impl ControlAffine for Fermenter {
     fn output<T: Scalar>(&self, x: &[T], _i: usize) -> T {
         x[1]
     }
+    fn output_state(&self, _i: usize) -> Option<(usize, f64)> {
+        Some((1, 1.0))
+    }
 }
 
 /// The quadruple tank [Johansson2000] of §10.3 (minimum-phase setting, Table 10.3.2):
@@ -269,5 +278,8 @@ impl ControlAffine for QuadrupleTank {
     }
     fn output<T: Scalar>(&self, x: &[T], i: usize) -> T {
         x[i] * c::<T>(self.sensor)
+    }
+    fn output_state(&self, i: usize) -> Option<(usize, f64)> {
+        Some((i, self.sensor))
     }
 }
