@@ -155,10 +155,15 @@ mod tests {
             matches!(Rows::of(&m), Rows::Dense { cols: 5, .. }),
             "rows of 5 stay dense"
         );
-        let wide = DMatrix::from_fn(3, 12, |i, j| if j == 4 * i { 1.0 } else { 0.0 });
+        let wide = DMatrix::from_fn(3, 20, |i, j| if j == 4 * i { 1.0 } else { 0.0 });
         assert!(
             matches!(Rows::of(&wide), Rows::Sparse { .. }),
-            "3 of 36 non-zero"
+            "3 of 60 non-zero"
+        );
+        let twelve = DMatrix::from_fn(3, 12, |i, j| if j == 4 * i { 1.0 } else { 0.0 });
+        assert!(
+            matches!(Rows::of(&twelve), Rows::Dense { cols: 12, .. }),
+            "rows of 12 have a fixed-width sum"
         );
         let v = [0.1, -2.0, 3.3, 1e5, -0.7];
         for add in [false, true] {
