@@ -2,8 +2,8 @@
 //!
 //! A loop is a set of [`Block`]s (each a network with dead-time lines, in continuous time)
 //! whose inputs come from other blocks' outputs, from signals or from constants. [`simulate`]
-//! integrates all the blocks' states as one system with the adaptive Dormand-Prince 5(4)
-//! integrator at a tight tolerance; dead times are exact by the method of steps: the
+//! integrates all the blocks' states as one system with the adaptive Dormand-Prince 8(5,3)
+//! integrator ([`Dop853`]) at a tight tolerance; dead times are exact by the method of steps: the
 //! integration advances in intervals no longer than the shortest dead time, so every delayed
 //! value it needs lies in the already computed past, kept as a dense history (degree-5
 //! Lagrange interpolation on samples a fifth of the fastest time constant, and 1/40 of the
@@ -13,7 +13,8 @@
 //! continuous-time solution to the integrator's tolerance.
 
 use crate::error::DesignError;
-use crate::nonlinear::integrate::{IntegrationError, Integrator, Tolerance};
+use crate::nonlinear::dop853::Dop853;
+use crate::nonlinear::integrate::{IntegrationError, Stats, Tolerance};
 use crate::rows::Rows;
 use crate::statespace::StateSpace;
 use nalgebra::DMatrix;
@@ -314,8 +315,10 @@ pub struct Sample {
 }
 
 /// An error integral computed along with the run: e = probe `reference` − probe `signal`
-/// over [from, to], its ∫|e| dt and ∫e² dt integrated as extra states under the same error
-/// control (exact to the tolerance, unlike a quadrature over the samples).
+/// over [from, to], its ∫|e| dt and ∫e² dt integrated as extra states (exact to the
+/// tolerance, unlike a quadrature over the samples). ∫e² is under the states' error control;
+/// ∫|e| is split at every zero crossing of e (located on the step's interpolant), so that
+/// within each piece |e| is as smooth as the state.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Quadrature {
     /// Probe index of the signal.
@@ -926,6 +929,326 @@ impl Quadrature {
     }
 }
 
+/// A zero-crossing search ends when its bracket is narrower than this fraction of the
+/// interval: the kink of |e| then left inside the piece before it costs at most about
+/// |ė|·w² of ∫|e| (w the bracket width), far below the tolerance.
+const CROSSING_WIDTH: f64 = 1e-4;
+/// The same on the interpolant of a step, where a trial costs no integration.
+const INTERPOLATED_WIDTH: f64 = 1e-9;
+/// Most regula falsi iterations of one zero-crossing search.
+const CROSSING_ITERATIONS: usize = 60;
+
+/// One integration over part of an interval (the signals are evaluated no later than the
+/// interval's `last` instant, the left limit at its end).
+struct Piece<'a> {
+    integrator: &'a mut Dop853,
+    tolerance: &'a Tolerance,
+    /// The components under error control: all but the ∫|e| quadratures, whose kinks the
+    /// crossings take out of every piece (between them |e| is as smooth as the state).
+    controlled: &'a [bool],
+    last: f64,
+}
+
+impl Piece<'_> {
+    fn run(
+        &mut self,
+        r: &mut Runner,
+        x: &mut [f64],
+        from: f64,
+        to: f64,
+        first_step: f64,
+    ) -> Result<Stats, (f64, IntegrationError)> {
+        let last = self.last;
+        self.integrator
+            .advance_controlled(
+                |tau, xs, dx| r.derivative((from + tau).min(last), xs, dx),
+                x,
+                to - from,
+                first_step,
+                self.tolerance,
+                self.controlled,
+            )
+            .map_err(|e| (from, e))
+    }
+
+    /// The interpolant of the run just made from `from`, if it was one step (see
+    /// [`Dop853::prepare_dense`]).
+    fn prepare_dense(&mut self, r: &mut Runner, from: f64) -> bool {
+        let last = self.last;
+        self.integrator
+            .prepare_dense(|tau, xs, dx| r.derivative((from + tau).min(last), xs, dx))
+    }
+}
+
+/// Where a regula falsi trial landed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Side {
+    /// On the start's side of the sign change.
+    Start,
+    /// On the end's side.
+    End,
+    /// Exactly on the root.
+    Root,
+}
+
+/// A regula falsi (Illinois) bracket of a sign change of f: f(a) has the start's sign, f(b)
+/// the end's; an end kept twice in a row has the other's value halved.
+struct Bracket {
+    a: f64,
+    fa: f64,
+    b: f64,
+    fb: f64,
+    last: Side,
+}
+
+impl Bracket {
+    fn new(a: f64, fa: f64, b: f64, fb: f64) -> Self {
+        Self {
+            a,
+            fa,
+            b,
+            fb,
+            last: Side::Root,
+        }
+    }
+
+    fn width(&self) -> f64 {
+        self.b - self.a
+    }
+
+    /// The next trial: the secant's root, or the midpoint where that falls outside.
+    fn next(&self) -> f64 {
+        let s = self.b - self.fb * (self.b - self.a) / (self.fb - self.fa);
+        if s > self.a && s < self.b {
+            s
+        } else {
+            0.5 * (self.a + self.b)
+        }
+    }
+
+    /// Narrows the bracket with f(s) = `fs`.
+    fn take(&mut self, s: f64, fs: f64) -> Side {
+        if fs == 0.0 {
+            self.b = s;
+            return Side::Root;
+        }
+        let side = if (fs > 0.0) == (self.fb > 0.0) {
+            (self.b, self.fb) = (s, fs);
+            if self.last == Side::End {
+                self.fa *= 0.5;
+            }
+            Side::End
+        } else {
+            (self.a, self.fa) = (s, fs);
+            if self.last == Side::Start {
+                self.fb *= 0.5;
+            }
+            Side::Start
+        };
+        self.last = side;
+        side
+    }
+}
+
+/// Splits the integration at the zero crossings of every quadrature's error e, so that
+/// |e| is smooth within each piece the integrator takes: an eighth-order step across a
+/// kink of |e| is off by far more than its error estimate shows. A sign change of e
+/// between a piece's ends is located by regula falsi (Illinois) on e at the end of trial
+/// integrations from the piece's start, and the integration restarts just past it.
+struct Crossings<'a> {
+    quadratures: &'a [Quadrature],
+    /// e at the start of the current piece, at its end, at a trial end, at the best root.
+    from: Vec<f64>,
+    to: Vec<f64>,
+    trial_e: Vec<f64>,
+    found_e: Vec<f64>,
+    root_e: Vec<f64>,
+    /// The state at the start of the piece, at a trial end, at the earliest root so far and
+    /// the root being searched.
+    saved: Vec<f64>,
+    trial: Vec<f64>,
+    found: Vec<f64>,
+    root: Vec<f64>,
+    inside: Vec<bool>,
+}
+
+impl<'a> Crossings<'a> {
+    fn new(quadratures: &'a [Quadrature], states: usize) -> Self {
+        let q = quadratures.len();
+        Self {
+            quadratures,
+            from: vec![0.0; q],
+            to: vec![0.0; q],
+            trial_e: vec![0.0; q],
+            found_e: vec![0.0; q],
+            root_e: vec![0.0; q],
+            saved: vec![0.0; states],
+            trial: vec![0.0; states],
+            found: vec![0.0; states],
+            root: vec![0.0; states],
+            inside: vec![false; q],
+        }
+    }
+
+    /// The errors at an interval's start, from the probes recorded there.
+    fn start(&mut self, probes: &[f64]) {
+        for (e, q) in self.from.iter_mut().zip(self.quadratures) {
+            *e = probes[q.reference] - probes[q.signal];
+        }
+    }
+
+    /// e of every quadrature at `t` for state `x`.
+    fn errors(&self, r: &mut Runner, t: f64, x: &[f64], out: &mut [f64]) {
+        let n = r.linear.states;
+        r.fill(t, &x[..n]);
+        r.probes.product(&r.v, &mut r.probe_values);
+        for (e, q) in out.iter_mut().zip(self.quadratures) {
+            *e = r.probe_values[q.reference] - r.probe_values[q.signal];
+        }
+    }
+
+    /// Advances `x` over the interval (start, end), in pieces between the crossings.
+    fn advance(
+        &mut self,
+        piece: &mut Piece,
+        r: &mut Runner,
+        x: &mut [f64],
+        start: f64,
+        end: f64,
+        suggestion: &mut f64,
+    ) -> Result<(), (f64, IntegrationError)> {
+        for (inside, q) in self.inside.iter_mut().zip(self.quadratures) {
+            *inside = start >= q.from && end <= q.to;
+        }
+        let mut from = start;
+        loop {
+            self.saved.copy_from_slice(x);
+            *suggestion = piece.run(r, x, from, end, *suggestion)?.next_step;
+            if self.quadratures.is_empty() {
+                return Ok(());
+            }
+            let mut to_e = std::mem::take(&mut self.to);
+            self.errors(r, piece.last, x, &mut to_e);
+            self.to = to_e;
+            let flips = |c: &Self, k: usize| c.inside[k] && c.from[k] * c.to[k] < 0.0;
+            if !(0..self.quadratures.len()).any(|k| flips(self, k)) {
+                return Ok(());
+            }
+            let dense = piece.prepare_dense(r, from);
+            let mut earliest = f64::INFINITY;
+            for k in 0..self.quadratures.len() {
+                if !flips(self, k) {
+                    continue;
+                }
+                let b = if dense {
+                    self.root_on_interpolant(k, piece, r, from, end)
+                } else {
+                    self.root_of(k, piece, r, x, from, end, *suggestion)?
+                };
+                if b < earliest {
+                    earliest = b;
+                    if !dense {
+                        self.found.copy_from_slice(&self.root);
+                        self.found_e.copy_from_slice(&self.root_e);
+                    }
+                }
+            }
+            if dense {
+                // The state at the root by integration (the interpolant's |e| integral
+                // would include the kink).
+                self.found.copy_from_slice(&self.saved);
+                let mut found = std::mem::take(&mut self.found);
+                let run = piece.run(r, &mut found, from, earliest, *suggestion);
+                let mut found_e = std::mem::take(&mut self.found_e);
+                if run.is_ok() {
+                    self.errors(r, earliest, &found, &mut found_e);
+                }
+                self.found = found;
+                self.found_e = found_e;
+                run?;
+            }
+            x.copy_from_slice(&self.found);
+            self.from.copy_from_slice(&self.found_e);
+            from = earliest;
+        }
+    }
+
+    /// Locates the crossing of quadrature `k`'s error in (from, end) on the interpolant of
+    /// the one step that spans it: returns the end of the final bracket on the side of
+    /// `end`.
+    fn root_on_interpolant(
+        &mut self,
+        k: usize,
+        piece: &Piece,
+        r: &mut Runner,
+        from: f64,
+        end: f64,
+    ) -> f64 {
+        let span = end - from;
+        let mut bracket = Bracket::new(from, self.from[k], end, self.to[k]);
+        let mut trial = std::mem::take(&mut self.trial);
+        let mut trial_e = std::mem::take(&mut self.trial_e);
+        for _ in 0..CROSSING_ITERATIONS {
+            if bracket.width() <= INTERPOLATED_WIDTH * span {
+                break;
+            }
+            let s = bracket.next();
+            piece.integrator.dense_at((s - from) / span, &mut trial);
+            self.errors(r, s, &trial, &mut trial_e);
+            if bracket.take(s, trial_e[k]) == Side::Root {
+                break;
+            }
+        }
+        self.trial = trial;
+        self.trial_e = trial_e;
+        bracket.b
+    }
+
+    /// Locates the crossing of quadrature `k`'s error in (from, end), whose ends' states are
+    /// `saved` and `x_end`: returns the end of the final bracket on the side of `end` (its
+    /// state into `root`, the errors there into `root_e`).
+    #[allow(clippy::too_many_arguments)]
+    fn root_of(
+        &mut self,
+        k: usize,
+        piece: &mut Piece,
+        r: &mut Runner,
+        x_end: &[f64],
+        from: f64,
+        end: f64,
+        first_step: f64,
+    ) -> Result<f64, (f64, IntegrationError)> {
+        let mut bracket = Bracket::new(from, self.from[k], end, self.to[k]);
+        self.root.copy_from_slice(x_end);
+        self.root_e.copy_from_slice(&self.to);
+        for _ in 0..CROSSING_ITERATIONS {
+            if bracket.width() <= CROSSING_WIDTH * (end - from) {
+                break;
+            }
+            let s = bracket.next();
+            self.trial.copy_from_slice(&self.saved);
+            let mut trial = std::mem::take(&mut self.trial);
+            let run = piece.run(r, &mut trial, from, s, first_step);
+            let mut trial_e = std::mem::take(&mut self.trial_e);
+            if run.is_ok() {
+                self.errors(r, s, &trial, &mut trial_e);
+            }
+            self.trial = trial;
+            self.trial_e = trial_e;
+            run?;
+            let side = bracket.take(s, self.trial_e[k]);
+            if side != Side::Start {
+                self.root.copy_from_slice(&self.trial);
+                self.root_e.copy_from_slice(&self.trial_e);
+            }
+            if side == Side::Root {
+                break;
+            }
+        }
+        Ok(bracket.b)
+    }
+}
+
 /// Most discontinuity times tracked; beyond them (incommensurate dead times in a loop with
 /// feedthrough) the latest echoes are left to the integrator's error control.
 const MAX_DISCONTINUITIES: usize = 50_000;
@@ -1109,24 +1432,23 @@ pub fn simulate_with(
         left: false,
         values,
     });
-    let mut integrator = Integrator::default();
+    let mut integrator = Dop853::default();
     let mut suggestion = 0.0;
+    let mut crossings = Crossings::new(quadratures, x.len());
+    let controlled: Vec<bool> = (0..x.len()).map(|i| i < n || (i - n) % 2 == 1).collect();
+    crossings.start(&samples[0].values);
     while t < settings.stop {
         let (end, jump) = intervals.after(t);
         let last = end.next_down();
-        let start = t;
-        let stats = {
-            let runner = &mut r;
-            integrator.advance(
-                |tau, xs, dx| runner.derivative((start + tau).min(last), xs, dx),
-                &mut x,
-                end - t,
-                suggestion,
-                &settings.tolerance,
-            )
-        }
-        .map_err(|error| ReferenceError::Integration { t, error })?;
-        suggestion = stats.next_step;
+        let mut piece = Piece {
+            integrator: &mut integrator,
+            tolerance: &settings.tolerance,
+            controlled: &controlled,
+            last,
+        };
+        crossings
+            .advance(&mut piece, &mut r, &mut x, t, end, &mut suggestion)
+            .map_err(|(t, error)| ReferenceError::Integration { t, error })?;
         t = end;
         if jump {
             // The left limit: signals and delayed values just before the jump.
@@ -1140,6 +1462,7 @@ pub fn simulate_with(
         }
         r.fill(t, &x[..n]);
         let values = r.record(t);
+        crossings.start(&values);
         samples.push(Sample {
             t,
             left: false,
@@ -1383,6 +1706,76 @@ mod tests {
             "{} vs {}",
             last.values[0],
             y2(3.0)
+        );
+    }
+
+    #[test]
+    fn an_error_crossing_zero_twenty_times_has_its_integrals_exact_to_1e_11() {
+        // e = 0 − s(t) with s = sin 2πt + 0.3 on [0, 10]: |e| kinks twice a period. The
+        // integrals from the antiderivatives, piece by piece between the roots of s.
+        let lp = Loop {
+            blocks: vec![
+                LtiBlock::plain(lag(1.0, 0.5), vec![0.0], vec![]).unwrap(),
+                LtiBlock::plain(lag(1.0, 0.5), vec![0.0], vec![]).unwrap(),
+            ],
+            feeds: vec![vec![Feed::Signal(0)], vec![Feed::Constant(0.0)]],
+        };
+        let w = 2.0 * std::f64::consts::PI;
+        let s = |t: f64| (w * t).sin() + 0.3;
+        let probes = [
+            Probe::Input { block: 0, input: 0 },
+            Probe::Input { block: 1, input: 0 },
+        ];
+        let settings = Settings {
+            spacing: Some(1.0 / 40.0),
+            tolerance: Tolerance {
+                rtol: 1e-10,
+                atol: 1e-12,
+                max_steps: 1_000_000,
+            },
+            ..settings(10.0)
+        };
+        let run = simulate_with(
+            &lp,
+            &|_, t| s(t),
+            &[],
+            &probes,
+            &[Quadrature {
+                signal: 0,
+                reference: 1,
+                from: 0.0,
+                to: 10.0,
+            }],
+            &settings,
+        )
+        .unwrap();
+        let f = |t: f64| -(w * t).cos() / w + 0.3 * t;
+        let g = |t: f64| 0.59 * t - (2.0 * w * t).sin() / (4.0 * w) - 0.6 * (w * t).cos() / w;
+        let a = (-0.3f64).asin().rem_euclid(2.0 * std::f64::consts::PI);
+        let mut roots: Vec<f64> = (0..10)
+            .flat_map(|k| {
+                let base = k as f64;
+                [
+                    base + (std::f64::consts::PI - a).rem_euclid(w) / w,
+                    base + a / w,
+                ]
+            })
+            .collect();
+        roots.sort_by(f64::total_cmp);
+        let mut edges = vec![0.0];
+        edges.extend(roots.iter().copied().filter(|t| *t > 0.0 && *t < 10.0));
+        edges.push(10.0);
+        assert_eq!(edges.len(), 22, "{edges:?}");
+        let iae: f64 = edges.windows(2).map(|p| (f(p[1]) - f(p[0])).abs()).sum();
+        let ise = g(10.0) - g(0.0);
+        let [got_iae, got_ise] = run.integrals[0];
+        assert!(
+            (got_iae / iae - 1.0).abs() < 1e-11,
+            "IAE {got_iae} vs {iae}"
+        );
+        assert!(
+            (got_ise / ise - 1.0).abs() < 1e-11,
+            "ISE {got_ise} vs {ise}"
         );
     }
 

@@ -151,12 +151,7 @@ impl Integrator {
         first_step: f64,
         tol: &Tolerance,
     ) -> Result<Stats, IntegrationError> {
-        if !(tol.rtol > 0.0 && tol.atol > 0.0 && tol.rtol.is_finite() && tol.atol.is_finite()) {
-            return Err(IntegrationError::BadTolerance {
-                rtol: tol.rtol,
-                atol: tol.atol,
-            });
-        }
+        let first = first_step_of(tol, h, first_step)?;
         let n = x.len();
         self.size(n);
         let finite = |v: &[f64]| v.iter().all(|c| c.is_finite());
@@ -169,11 +164,7 @@ impl Integrator {
                 state: x.to_vec(),
             });
         }
-        let mut dt = if first_step > 0.0 {
-            first_step.min(h)
-        } else {
-            (h * 0.01).max(h.min(1e-6))
-        };
+        let mut dt = first;
         let mut stats = Stats {
             last_step: dt,
             ..Stats::default()
@@ -239,6 +230,26 @@ impl Integrator {
         x.copy_from_slice(&self.x);
         Ok(stats)
     }
+}
+
+/// The first internal step of a call over `h` for the caller's `suggestion` (at most h;
+/// without one, h/100 but at least min(h, 1e-6)), once the tolerance is found usable.
+pub(crate) fn first_step_of(
+    tol: &Tolerance,
+    h: f64,
+    suggestion: f64,
+) -> Result<f64, IntegrationError> {
+    if !(tol.rtol > 0.0 && tol.atol > 0.0 && tol.rtol.is_finite() && tol.atol.is_finite()) {
+        return Err(IntegrationError::BadTolerance {
+            rtol: tol.rtol,
+            atol: tol.atol,
+        });
+    }
+    Ok(if suggestion > 0.0 {
+        suggestion.min(h)
+    } else {
+        (h * 0.01).max(h.min(1e-6))
+    })
 }
 
 /// Most internal steps one communication step of a nonlinear FMU may take.

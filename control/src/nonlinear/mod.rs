@@ -10,6 +10,7 @@
 pub mod builtin;
 pub mod chen;
 pub mod dob;
+pub mod dop853;
 pub mod expression;
 pub mod integrate;
 pub mod lie;
