@@ -1,6 +1,9 @@
 //! Automatic Lie derivatives against the thesis's hand-derived expressions, at many points, to
 //! 1e-12; relative degrees, characteristic matrices and zero dynamics.
 
+mod common;
+
+use common::Differentiated;
 use quell_control::nonlinear::lie::*;
 use quell_control::nonlinear::models::{Cstr, Fermenter, QuadrupleTank, TestProblemC};
 use quell_control::nonlinear::ControlAffine;
@@ -265,43 +268,6 @@ fn undefined_relative_degrees_and_unstable_zero_dynamics_are_refused() {
     let bad = [num_complex::Complex64::new(0.5, 0.0)];
     let e = check_minimum_phase(&bad).unwrap_err().to_string();
     assert!(e.contains("zero dynamics") && e.contains("0.5"), "{e}");
-}
-
-/// `M` with its outputs' state shortcut hidden: every Lie derivative by differentiation.
-struct Differentiated<M>(M);
-
-impl<M: ControlAffine> ControlAffine for Differentiated<M> {
-    fn states(&self) -> Vec<String> {
-        self.0.states()
-    }
-    fn inputs(&self) -> Vec<String> {
-        self.0.inputs()
-    }
-    fn outputs(&self) -> Vec<String> {
-        self.0.outputs()
-    }
-    fn f<T: quell_control::nonlinear::Scalar>(
-        &self,
-        x: &[T],
-    ) -> quell_control::nonlinear::Values<T> {
-        self.0.f(x)
-    }
-    fn g<T: quell_control::nonlinear::Scalar>(
-        &self,
-        x: &[T],
-        j: usize,
-    ) -> quell_control::nonlinear::Values<T> {
-        self.0.g(x, j)
-    }
-    fn h<T: quell_control::nonlinear::Scalar>(
-        &self,
-        x: &[T],
-    ) -> quell_control::nonlinear::Values<T> {
-        self.0.h(x)
-    }
-    fn output<T: quell_control::nonlinear::Scalar>(&self, x: &[T], i: usize) -> T {
-        self.0.output(x, i)
-    }
 }
 
 /// Every Lie derivative of `m` equals, bit for bit, the one differentiation gives.

@@ -2,22 +2,30 @@
 //! (analytic first-order response, first-order convergence in h); the MAADC estimates and
 //! rejects a constant input disturbance.
 
+mod common;
+
+use common::Differentiated;
 use quell_control::nonlinear::builtin::Builtin;
 use quell_control::nonlinear::integrate::{integrate, Tolerance};
 use quell_control::nonlinear::maadc::{NonlinearMaadc, NonlinearMaadcDesign};
 use quell_control::nonlinear::ControlAffine;
 
-fn run(dob: bool, d: f64, setpoint: f64, h: f64, stop: f64) -> Vec<(f64, f64, f64)> {
-    let model = Builtin::named("cstr").unwrap();
-    let x0 = model.initial_state();
-    let design = NonlinearMaadcDesign {
+/// The §9.4 design: relative degree 1, λ = 0.7, τ = 0.02, no limits.
+fn design(dob: bool) -> NonlinearMaadcDesign {
+    NonlinearMaadcDesign {
         relative_degree: 1,
         lambda: 0.7,
         tau: 0.02,
         dob,
         limits: None,
         anti_windup: true,
-    };
+    }
+}
+
+fn run(dob: bool, d: f64, setpoint: f64, h: f64, stop: f64) -> Vec<(f64, f64, f64)> {
+    let model = Builtin::named("cstr").unwrap();
+    let x0 = model.initial_state();
+    let design = design(dob);
     let mut c = NonlinearMaadc::new(model.clone(), design, &x0, Tolerance::default()).unwrap();
     let mut x = x0.clone();
     let (mut s, mut out) = (0.0, Vec::new());
@@ -95,14 +103,7 @@ fn a_plant_at_rest_starts_with_no_estimate_and_its_steady_input() {
     let rate: f64 = model.derivative(&x, &[u_ss]).iter().map(|v| v.abs()).sum();
     assert!(rate < 1e-10, "not at rest: |ẋ| = {rate:e}");
     let y_ss = model.h(&x)[0];
-    let design = NonlinearMaadcDesign {
-        relative_degree: 1,
-        lambda: 0.7,
-        tau: 0.02,
-        dob: true,
-        limits: None,
-        anti_windup: true,
-    };
+    let design = design(true);
     let mut c = NonlinearMaadc::new(model.clone(), design, &x, Tolerance::default()).unwrap();
     let first = c.outputs(y_ss, y_ss);
     assert!(
@@ -132,4 +133,40 @@ fn a_plant_at_rest_starts_with_no_estimate_and_its_steady_input() {
         )
         .unwrap();
     }
+}
+
+#[test]
+fn a_state_output_takes_the_inverse_without_differentiating_and_keeps_every_bit() {
+    // The CSTR's output is x2: the relative-degree-1 inverse reads f₂ and g₂ directly. The
+    // same controller on a model that hides this (dual-number Lie derivatives) must give
+    // the same bits, with a setpoint step and an input disturbance moving both model copies.
+    let model = Builtin::named("cstr").unwrap();
+    assert_eq!(model.output_state(0), Some((1, 1.0)));
+    let x0 = model.initial_state();
+    let design = design(true);
+    let tol = Tolerance::default();
+    let mut direct = NonlinearMaadc::new(model.clone(), design, &x0, tol).unwrap();
+    let mut differentiated =
+        NonlinearMaadc::new(Differentiated(model.clone()), design, &x0, tol).unwrap();
+    let (h, mut s, mut x) = (0.01, 0.0, x0.clone());
+    for k in 0..300 {
+        let y = model.h(&x)[0];
+        let r = if k < 50 { y } else { y + 0.05 };
+        let (a, b) = (direct.outputs(r, y), differentiated.outputs(r, y));
+        for (what, p, q) in [
+            ("u", a.u, b.u),
+            ("D̂", a.d_hat, b.d_hat),
+            ("u_c", a.u_c, b.u_c),
+        ] {
+            assert_eq!(p.to_bits(), q.to_bits(), "{what} at step {k}: {p} vs {q}");
+        }
+        direct.step(h, r, y).unwrap();
+        differentiated.step(h, r, y).unwrap();
+        let v = [a.u + if k >= 150 { 0.2 } else { 0.0 }];
+        s = integrate(|x| model.derivative(x, &v), &mut x, h, s, &tol).unwrap();
+    }
+    assert!(
+        direct.outputs(0.0, model.h(&x)[0]).d_hat.abs() > 0.1,
+        "the estimate moved"
+    );
 }

@@ -175,6 +175,8 @@ pub struct NonlinearMaadc<M> {
     model: M,
     /// The model's state dimension n.
     n: usize,
+    /// (k, c) when the model's output is c·x_k ([`ControlAffine::output_state`]).
+    output_state: Option<(usize, f64)>,
     design: NonlinearMaadcDesign,
     /// [z_c (n), IMC filter (r), z_o (n), y filter (r), u filter (r)].
     state: Vec<f64>,
@@ -337,9 +339,11 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         let mut state = vec![0.0; 2 * n + 3 * r];
         state[..n].copy_from_slice(x0);
         state[n + r..2 * n + r].copy_from_slice(x0);
+        let output_state = model.output_state(0).filter(|(k, _)| *k < n);
         Ok(Self {
             model,
             n,
+            output_state,
             design,
             state,
             started: false,
@@ -378,7 +382,11 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     /// degree 1 the Lie derivatives are taken along them (the same values, one evaluation of
     /// the model's vector fields instead of two).
     fn inverse_at(&self, z: &[f64], fields: &Fields, target: f64) -> f64 {
-        if self.design.relative_degree == 1 {
+        if let (1, Some((k, gain))) = (self.design.relative_degree, self.output_state) {
+            // L_v h = c·v_k, as `lie_along` takes it for a state output.
+            let along = |v: f64| if gain == 1.0 { v } else { v * gain };
+            (target - along(fields.f[k])) / along(fields.g[k])
+        } else if self.design.relative_degree == 1 {
             (target - lie_along(&self.model, z, &fields.f, 0))
                 / lie_along(&self.model, z, &fields.g, 0)
         } else {
