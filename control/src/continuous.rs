@@ -5,8 +5,8 @@
 //! integrates all the blocks' states as one system with the adaptive Dormand-Prince 8(5,3)
 //! integrator ([`Dop853`]) at a tight tolerance; dead times are exact by the method of steps: the
 //! integration advances in intervals no longer than the shortest dead time, so every delayed
-//! value it needs lies in the already computed past, kept as a dense history (degree-5
-//! Lagrange interpolation on samples a fifth of the fastest time constant, and 1/40 of the
+//! value it needs lies in the already computed past, kept as a dense history (degree-9
+//! Lagrange interpolation on samples 0.4 of the fastest time constant, and 1/20 of the
 //! shortest period of the signals, apart). Integration intervals end at every discontinuity
 //! of the signals and at its echoes through the dead times, where the history keeps both
 //! one-sided values; within an interval everything is smooth. Nothing here knows about communication steps: the result is the loop's
@@ -464,11 +464,11 @@ impl History {
     }
 }
 
-/// Most samples a history lookup interpolates (degree 5): with 40 samples per period of a
-/// sinusoid the interpolation error is below 1e-7 of its amplitude (4.9e-3·(ωΔ)⁶; 4e-7 in
-/// the three intervals next to a jump, where the window is one-sided), against 1.4e-5 for a
-/// cubic.
-const HISTORY_POINTS: usize = 6;
+/// Most samples a history lookup interpolates (degree 9): with 20 samples per period of a
+/// sinusoid the interpolation error is about 2e-9 of its amplitude (2.4e-4·(ωΔ)¹⁰; about
+/// 1e-7 in the intervals next to a jump, where the window is one-sided), against 5e-6 for
+/// degree 5 on the same samples.
+const HISTORY_POINTS: usize = 10;
 
 /// Evaluation scratch for every block.
 struct Scratch {
@@ -851,7 +851,11 @@ pub(crate) fn feedthrough_order(
 }
 
 /// The intervals a run is integrated over, one after the other: each ends at the next jump
-/// or quadrature window end and is at most `spacing` long.
+/// or quadrature window end and is at most `spacing` long. The last two before such an end
+/// share what is left when it is less than two spacings: every interval end is a history
+/// sample, and a sliver of an interval (t stepping by `spacing` misses an end by a rounding)
+/// would put two samples almost on top of each other, where the interpolation's weights are
+/// huge and opposite and cancel the values' digits.
 pub(crate) struct Intervals {
     /// (time, is a jump), sorted.
     ends: Vec<(f64, bool)>,
@@ -899,12 +903,18 @@ impl Intervals {
         while self.next < self.ends.len() && self.ends[self.next].0 <= t {
             self.next += 1;
         }
-        let boundary = self.ends.get(self.next).map_or(self.stop, |e| e.0);
-        let end = (t + self.spacing).min(boundary).min(self.stop);
-        let end = if boundary - end < 1e-9 * self.spacing {
+        let boundary = self
+            .ends
+            .get(self.next)
+            .map_or(self.stop, |e| e.0)
+            .min(self.stop);
+        let remaining = boundary - t;
+        let end = if remaining <= self.spacing * (1.0 + 1e-9) {
             boundary
+        } else if remaining < 2.0 * self.spacing {
+            t + 0.5 * remaining
         } else {
-            end
+            t + self.spacing
         };
         let jump = self.ends.get(self.next).is_some_and(|e| e.0 == end && e.1);
         (end, jump)
@@ -1361,9 +1371,9 @@ pub fn simulate_with(
         .iter()
         .map(LtiBlock::fastest_time_constant)
         .fold(f64::INFINITY, f64::min);
-    // A fifth of the fastest time constant: the history's interpolation error on a decay
-    // e^{−t/τ} is 4.9e-3·(Δ/τ)⁶ ≈ 3e-7 of it.
-    let spacing = (0.2 * fastest)
+    // 0.4 of the fastest time constant: the history's interpolation error on a decay
+    // e^{−t/τ} is 2.4e-4·(Δ/τ)¹⁰ ≈ 3e-8 of it.
+    let spacing = (0.4 * fastest)
         .min(span / 2000.0)
         .min(settings.spacing.unwrap_or(f64::INFINITY))
         .min(min_delay)
@@ -1481,11 +1491,11 @@ mod tests {
     use crate::tf::TransferFunction;
 
     #[test]
-    fn the_history_interpolates_a_sinusoid_sampled_forty_times_a_period_to_1e_7() {
-        // Two channels: sin and cos of 100 Hz over ten periods, sampled 40 times a period,
+    fn the_history_interpolates_a_sinusoid_sampled_twenty_times_a_period_to_1e_8() {
+        // Two channels: sin and cos of 100 Hz over ten periods, sampled 20 times a period,
         // with a jump in the cosine channel at t = 0.05 (both sides recorded).
         let omega = 2.0 * std::f64::consts::PI * 100.0;
-        let dt = 0.01 / 40.0;
+        let dt = 0.01 / 20.0;
         let jump = 0.05;
         let mut h = History {
             width: 2,
@@ -1496,7 +1506,7 @@ mod tests {
             let step = if after { 1.0 } else { 0.0 };
             [(omega * t).sin(), (omega * t).cos() + step]
         };
-        for k in 0..=400 {
+        for k in 0..=200 {
             let t = k as f64 * dt;
             if (t - jump).abs() < 1e-12 {
                 h.push(jump, &channel(jump, false));
@@ -1514,8 +1524,8 @@ mod tests {
             let want = channel(s, s >= jump);
             let error = (out[0] - want[0]).abs().max((out[1] - want[1]).abs());
             worst = worst.max(error);
-            // Three samples from either end of a smooth piece, the window is centred.
-            if (s - jump).abs() > 3.0 * dt && s > 3.0 * dt && s < 0.1 - 3.0 * dt {
+            // Five samples from either end of a smooth piece, the window is centred.
+            if (s - jump).abs() > 5.0 * dt && s > 5.0 * dt && s < 0.1 - 5.0 * dt {
                 inside = inside.max(error);
             }
             // One channel alone reads the same value.
@@ -1523,10 +1533,10 @@ mod tests {
             h.at(s, 1..2, &cursor, &mut single);
             assert_eq!(single[0], out[1], "at {s}");
         }
-        // A cubic on the same samples is 1.4e-5 off.
-        assert!(inside < 1e-7, "error {inside:e} with centred windows");
+        // Degree 5 on the same samples is about 5e-6 off.
+        assert!(inside < 1e-8, "error {inside:e} with centred windows");
         assert!(
-            worst < 4e-7,
+            worst < 2e-7,
             "error {worst:e} next to the jump and the ends"
         );
         h.at(-1.0, 0..2, &cursor, &mut out);
@@ -1535,6 +1545,50 @@ mod tests {
             [0.0, 0.0],
             "the initial values before the first sample"
         );
+    }
+
+    #[test]
+    fn intervals_end_on_every_boundary_and_leave_no_sliver_before_it() {
+        // Spacing 0.1; a jump 1e-6 past a whole number of spacings (where t + spacing would
+        // leave a 1e-6 sliver), one a rounding past one, a window end, and the stop.
+        let jumps = [0.3 + 1e-6, 0.6 + 1e-15, 0.95];
+        let window = [Quadrature {
+            signal: 0,
+            reference: 1,
+            from: 0.0,
+            to: 1.23,
+        }];
+        let (spacing, stop) = (0.1, 1.5);
+        let mut intervals = Intervals::new(&jumps, &window, 0.0, stop, spacing);
+        let mut t = 0.0;
+        let mut ends = Vec::new();
+        while t < stop {
+            let (end, jump) = intervals.after(t);
+            assert!(end > t && end - t <= spacing * (1.0 + 1e-9), "({t}, {end})");
+            ends.push((end, jump));
+            t = end;
+        }
+        for (boundary, is_jump) in [
+            (jumps[0], true),
+            (jumps[1], true),
+            (0.95, true),
+            (1.23, false),
+        ] {
+            assert!(
+                ends.contains(&(boundary, is_jump)),
+                "{boundary} ({is_jump}) is an end: {ends:?}"
+            );
+        }
+        assert_eq!(ends.last(), Some(&(stop, false)));
+        // No two boundaries are closer than half a spacing here, so no interval is either.
+        let mut from = 0.0;
+        for (end, _) in &ends {
+            assert!(
+                end - from >= 0.5 * spacing * (1.0 - 1e-9),
+                "({from}, {end}) is a sliver: {ends:?}"
+            );
+            from = *end;
+        }
     }
 
     fn lag(k: f64, t: f64) -> StateSpace {

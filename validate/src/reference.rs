@@ -341,13 +341,14 @@ pub fn reference_metrics(
         start: scenario.start,
         stop: scenario.stop,
         tolerance: TOLERANCE,
-        // Forty samples per period of the fastest sinusoid keep the degree-5 history
-        // interpolation within 1e-7 of its amplitude.
+        // Twenty samples per period of the fastest sinusoid keep the degree-9 history
+        // interpolation within about 2e-9 of its amplitude (the integrator then takes one
+        // step per sample; at sixteen it often needs two).
         spacing: signal_list
             .iter()
             .filter_map(|(_, s)| s.shortest_period())
             .reduce(f64::min)
-            .map(|p| p / 40.0),
+            .map(|p| p / 20.0),
     };
     let windows: Vec<(f64, f64)> = scenario
         .metrics
