@@ -360,7 +360,10 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
                 .run_case(
                     &s.cases[*case],
                     &fmus[si],
-                    &RunOptions::at(s.case_step(Some(&s.cases[*case])) / f64::from(*divisor)),
+                    &RunOptions {
+                        metrics_only: true,
+                        ..RunOptions::at(s.case_step(Some(&s.cases[*case])) / f64::from(*divisor))
+                    },
                 )
                 .map(|r| Produced::Metrics(r.metrics)),
             Task::Reference { case, .. } => Ok(Produced::Reference(
@@ -378,6 +381,7 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
                     &fmus[si],
                     &RunOptions {
                         step: Some(s.sweep_step(w, omega)),
+                        metrics_only: true,
                         ..RunOptions::default()
                     },
                 )

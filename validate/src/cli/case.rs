@@ -82,7 +82,8 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
         max_steps: args.max_steps,
         csv: Some(&out),
         thin: false,
-        metrics_only: false,
+        // The rows go to the CSV as they come; none is kept in memory.
+        metrics_only: true,
         progress: None,
     };
     let steps = scenario
