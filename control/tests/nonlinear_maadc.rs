@@ -170,3 +170,47 @@ fn a_state_output_takes_the_inverse_without_differentiating_and_keeps_every_bit(
         "the estimate moved"
     );
 }
+
+#[test]
+fn outputs_read_after_a_step_reuse_its_final_stage_and_equal_a_fresh_evaluation() {
+    // The last stage of a step is at the state the step ends in: with the inputs held (or at
+    // the ends of their ramps) the outputs are that evaluation. A copy restored from the
+    // saved state has nothing kept and evaluates afresh; both must agree bit for bit, with
+    // held and ramped inputs and a moving disturbance estimate.
+    use quell_control::persist::{Persist, Reader};
+    let model = Builtin::named("cstr").unwrap();
+    let x0 = model.initial_state();
+    let tol = Tolerance::default();
+    let mut c = NonlinearMaadc::new(model.clone(), design(true), &x0, tol).unwrap();
+    let (h, mut s, mut x) = (0.01, 0.0, x0.clone());
+    let mut y = model.h(&x)[0];
+    let r = y + 0.05;
+    let _ = c.outputs(r, y);
+    for k in 0..200 {
+        let ramp = k % 2 == 1;
+        let (dr, dy) = if ramp { (0.3, -0.2) } else { (0.0, 0.0) };
+        c.advance(h, r, y, dr, dy, tol.max_steps).unwrap();
+        let (r_end, y_end) = (r + dr * h, y + dy * h);
+        let reused = c.outputs(r_end, y_end);
+        let mut saved = Vec::new();
+        c.save(&mut saved);
+        let mut fresh = NonlinearMaadc::new(model.clone(), design(true), &x0, tol).unwrap();
+        fresh.load(&mut Reader::new(&saved)).unwrap();
+        let want = fresh.outputs(r_end, y_end);
+        for (what, p, q) in [
+            ("u", reused.u, want.u),
+            ("D̂", reused.d_hat, want.d_hat),
+            ("u_c", reused.u_c, want.u_c),
+            ("ŷ", reused.y_model, want.y_model),
+        ] {
+            assert_eq!(
+                p.to_bits(),
+                q.to_bits(),
+                "{what} after step {k}: {p} vs {q}"
+            );
+        }
+        let v = [reused.u + if k >= 100 { 0.2 } else { 0.0 }];
+        s = integrate(|x| model.derivative(x, &v), &mut x, h, s, &tol).unwrap();
+        y = model.h(&x)[0];
+    }
+}

@@ -454,16 +454,37 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
 
     /// The ODE's right-hand side at `s` for `setpoint` and `y`, `tau` into the step of `drive`.
     fn field(&self, s: &[f64], setpoint: f64, y: f64, tau: f64, drive: Drive, ds: &mut [f64]) {
+        let mut fields = Default::default();
+        self.field_with(s, setpoint, y, tau, drive, ds, &mut fields);
+    }
+
+    /// [`Self::field`] with the vector fields written into `fields`: the signals and v̂ when
+    /// they were evaluated here, None when the kept evaluation served (only at τ = 0 is it
+    /// looked at, so `fields` may be the kept ones at any other τ).
+    #[allow(clippy::too_many_arguments)]
+    fn field_with(
+        &self,
+        s: &[f64],
+        setpoint: f64,
+        y: f64,
+        tau: f64,
+        drive: Drive,
+        ds: &mut [f64],
+        fields: &mut [Fields; 2],
+    ) -> Option<(NonlinearOutputs, f64)> {
         let (n, r) = self.parts();
-        let kept = self.kept.borrow();
-        let reuse = tau == 0.0 && kept.matches(s, setpoint, y, self.observer_live, &self.design);
-        let mut fields: [Fields; 2] = Default::default();
-        let (out, v_hat) = if reuse {
-            (kept.out, kept.v_hat)
-        } else {
-            self.evaluate(s, setpoint, y, &mut fields)
+        let kept = (tau == 0.0)
+            .then(|| self.kept.borrow())
+            .filter(|k| k.matches(s, setpoint, y, self.observer_live, &self.design));
+        let (out, v_hat) = match &kept {
+            Some(k) => (k.out, k.v_hat),
+            None => self.evaluate(s, setpoint, y, fields),
         };
-        let [at_c, at_o] = if reuse { &kept.fields } else { &fields };
+        let fresh = kept.is_none().then_some((out, v_hat));
+        let [at_c, at_o] = match &kept {
+            Some(k) => &k.fields,
+            None => &*fields,
+        };
         let (applied, u_c, d_hat, tracking) = match drive {
             Drive::Own => (out.u, out.u_c, out.d_hat, false),
             Drive::Applied { u, du } => (self.clamp(u + du * tau), out.u_c, out.d_hat, true),
@@ -498,7 +519,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         }
         if !self.observer_live {
             ds[n + r..].fill(0.0);
-            return;
+            return fresh;
         }
         at_o.derivative(v_hat, &mut ds[n + r..2 * n + r]);
         chain_derivative(
@@ -513,6 +534,25 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
             self.design.tau,
             &mut ds[2 * n + 2 * r..],
         );
+        fresh
+    }
+
+    /// Records in `kept` (whose vector fields are those of this evaluation) that it is the
+    /// evaluation at `s`, `setpoint`, `y`: for the outputs and the next step's first stage.
+    fn keep(
+        &self,
+        kept: &mut Kept,
+        s: &[f64],
+        setpoint: f64,
+        y: f64,
+        evaluated: (NonlinearOutputs, f64),
+    ) {
+        kept.state.clear();
+        kept.state.extend_from_slice(s);
+        (kept.setpoint, kept.y) = (setpoint, y);
+        (kept.out, kept.v_hat) = evaluated;
+        kept.observer_live = self.observer_live;
+        kept.design = Some(self.design);
     }
 
     /// Starts the observer at rest on `y`: z_o at the model's equilibrium with output y
@@ -643,15 +683,18 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     /// `y` (the filters are put at rest on them first if this is the first instant).
     pub fn outputs(&self, setpoint: f64, y: f64) -> NonlinearOutputs {
         if self.started {
+            {
+                let kept = self.kept.borrow();
+                if kept.matches(&self.state, setpoint, y, self.observer_live, &self.design) {
+                    // The last step's final stage, with the inputs held since.
+                    return kept.out;
+                }
+            }
             let mut kept = self.kept.borrow_mut();
             let kept = &mut *kept;
-            let (out, v_hat) = self.evaluate(&self.state, setpoint, y, &mut kept.fields);
-            kept.state.clear();
-            kept.state.extend_from_slice(&self.state);
-            (kept.setpoint, kept.y, kept.out, kept.v_hat) = (setpoint, y, out, v_hat);
-            kept.observer_live = self.observer_live;
-            kept.design = Some(self.design);
-            out
+            let evaluated = self.evaluate(&self.state, setpoint, y, &mut kept.fields);
+            self.keep(kept, &self.state, setpoint, y, evaluated);
+            evaluated.0
         } else {
             let mut c = self.clone();
             c.start(setpoint, y);
@@ -733,8 +776,24 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         };
         let mut state = std::mem::take(&mut self.state);
         let mut integrator = std::mem::take(&mut self.integrator);
+        let mut scratch: [Fields; 2] = Default::default();
         let result = integrator.advance(
-            |tau, s, ds| self.field(s, setpoint + dr * tau, y + dy * tau, tau, drive, ds),
+            |tau, s, ds| {
+                let (r, m) = (setpoint + dr * tau, y + dy * tau);
+                if tau == h && h != 0.0 {
+                    // The final stage is at the state the step ends in: the outputs read
+                    // there with the inputs still held are this evaluation.
+                    let mut kept = self.kept.borrow_mut();
+                    let kept = &mut *kept;
+                    if let Some(evaluated) =
+                        self.field_with(s, r, m, tau, drive, ds, &mut kept.fields)
+                    {
+                        self.keep(kept, s, r, m, evaluated);
+                    }
+                } else {
+                    self.field_with(s, r, m, tau, drive, ds, &mut scratch);
+                }
+            },
             &mut state,
             h,
             self.suggestion,
