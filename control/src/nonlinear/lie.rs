@@ -77,7 +77,12 @@ fn lf0<M: ControlAffine, T: Scalar>(m: &M, x: &[T], i: usize) -> T {
 /// c·v_k when output `i` is c·x_k (see [`ControlAffine::output_state`]): L_v h_i without
 /// differentiating.
 fn along_state<M: ControlAffine, T: Scalar>(m: &M, v: &[T], i: usize) -> Option<T> {
-    let (k, gain) = m.output_state(i)?;
+    along_output_state(m.output_state(i)?, v)
+}
+
+/// c·v_k for an output c·x_k given as `(k, c)` (what [`ControlAffine::output_state`] says):
+/// L_v h without differentiating, None when v has no component k.
+pub(crate) fn along_output_state<T: Scalar>((k, gain): (usize, f64), v: &[T]) -> Option<T> {
     let vk = *v.get(k)?;
     Some(if gain == 1.0 { vk } else { vk * T::from(gain) })
 }

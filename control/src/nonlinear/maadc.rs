@@ -48,7 +48,7 @@
 //! input does not jump) and estimates from there.
 
 use super::integrate::{IntegrationError, Integrator, Tolerance};
-use super::lie::{lie_along, lie_f, lie_g_lie_f};
+use super::lie::{along_output_state, lie_along, lie_f, lie_g_lie_f};
 use super::ControlAffine;
 use super::Values;
 use crate::error::DesignError;
@@ -339,7 +339,7 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
         let mut state = vec![0.0; 2 * n + 3 * r];
         state[..n].copy_from_slice(x0);
         state[n + r..2 * n + r].copy_from_slice(x0);
-        let output_state = model.output_state(0).filter(|(k, _)| *k < n);
+        let output_state = model.output_state(0);
         Ok(Self {
             model,
             n,
@@ -382,10 +382,14 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     /// degree 1 the Lie derivatives are taken along them (the same values, one evaluation of
     /// the model's vector fields instead of two).
     fn inverse_at(&self, z: &[f64], fields: &Fields, target: f64) -> f64 {
-        if let (1, Some((k, gain))) = (self.design.relative_degree, self.output_state) {
-            // L_v h = c·v_k, as `lie_along` takes it for a state output.
-            let along = |v: f64| if gain == 1.0 { v } else { v * gain };
-            (target - along(fields.f[k])) / along(fields.g[k])
+        let along = |v: &[f64]| self.output_state.and_then(|o| along_output_state(o, v));
+        if let (1, Some(lf), Some(lg)) = (
+            self.design.relative_degree,
+            along(&fields.f),
+            along(&fields.g),
+        ) {
+            // L_f h and L_g h of a state output, as `lie_along` takes them.
+            (target - lf) / lg
         } else if self.design.relative_degree == 1 {
             (target - lie_along(&self.model, z, &fields.f, 0))
                 / lie_along(&self.model, z, &fields.g, 0)
