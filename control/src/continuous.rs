@@ -341,13 +341,24 @@ pub struct Run {
 }
 
 /// Where the lookups of one group of lines last landed (lookups move forward with time, a
-/// little back within a step) and the Lagrange denominators 1/Π_{b≠a}(t_a − t_b) of their
-/// last window (first and last sample): lookups within a step share the window, and sample
-/// times never change once recorded.
+/// little back within a step) and the interpolation window of the last one: lookups within a
+/// step mostly fall between the same two samples, and recorded samples never change.
 #[derive(Debug, Clone, Default)]
 struct Cursor {
     sample: std::cell::Cell<usize>,
-    window: std::cell::Cell<Option<(usize, usize, [f64; HISTORY_POINTS])>>,
+    window: std::cell::Cell<Option<Window>>,
+}
+
+/// The samples a lookup between samples `j` and `j + 1` interpolates, while the history has
+/// `len` samples: `count` of them from `first`, with the Lagrange denominators
+/// 1/Π_{b≠a}(t_a − t_b).
+#[derive(Debug, Clone, Copy)]
+struct Window {
+    j: usize,
+    len: usize,
+    first: usize,
+    count: usize,
+    inverse: [f64; HISTORY_POINTS],
 }
 
 /// The history of every line's channels, recorded together: samples in time order, a
@@ -409,8 +420,30 @@ impl History {
             out.copy_from_slice(&self.values[j * c + channels.start..j * c + channels.end]);
             return;
         }
-        // The smooth piece around [t_j, t_{j+1}]: samples with strictly increasing times
-        // (a repeated time is a jump); up to HISTORY_POINTS of them, centred on the interval.
+        let window = match cursor.window.get() {
+            Some(w) if (w.j, w.len) == (j, n) => w,
+            _ => {
+                let w = self.window(j);
+                cursor.window.set(Some(w));
+                w
+            }
+        };
+        let (lo, m) = (window.first, window.count);
+        let times = &self.times[lo..lo + m];
+        let values = &self.values[lo * c + channels.start..];
+        let inverse = &window.inverse[..m];
+        match <&[f64; HISTORY_POINTS]>::try_from(times) {
+            // The full window, in loops of a length known here.
+            Ok(full) => interpolate(s, full, inverse, values, c, out),
+            Err(_) => interpolate(s, times, inverse, values, c, out),
+        }
+    }
+
+    /// The window of a lookup between samples `j` and `j + 1` (`j + 1` recorded): the smooth
+    /// piece around them (samples with strictly increasing times; a repeated time is a
+    /// jump), up to [`HISTORY_POINTS`] of its samples, centred on the interval.
+    fn window(&self, j: usize) -> Window {
+        let n = self.times.len();
         const HALF: usize = HISTORY_POINTS / 2;
         let mut p0 = j;
         while p0 > 0 && self.times[p0 - 1] < self.times[p0] && j - p0 < HISTORY_POINTS - 1 {
@@ -423,44 +456,59 @@ impl History {
         let lo = (j + 1).saturating_sub(HALF).max(p0);
         let hi = (lo + HISTORY_POINTS - 1).min(p1);
         let lo = (hi + 1).saturating_sub(HISTORY_POINTS).max(p0);
-        let m = hi - lo + 1;
         let times = &self.times[lo..=hi];
-        let inverse = match cursor.window.get() {
-            Some((w_lo, w_hi, inverse)) if (w_lo, w_hi) == (lo, hi) => inverse,
-            _ => {
-                let mut inverse = [0.0; HISTORY_POINTS];
-                for (a, inv) in inverse.iter_mut().enumerate().take(m) {
-                    let mut denominator = 1.0;
-                    for (b, tb) in times.iter().enumerate() {
-                        if b != a {
-                            denominator *= times[a] - tb;
-                        }
-                    }
-                    *inv = 1.0 / denominator;
+        let mut inverse = [0.0; HISTORY_POINTS];
+        for (a, inv) in inverse.iter_mut().enumerate().take(times.len()) {
+            let mut denominator = 1.0;
+            for (b, tb) in times.iter().enumerate() {
+                if b != a {
+                    denominator *= times[a] - tb;
                 }
-                cursor.window.set(Some((lo, hi, inverse)));
-                inverse
             }
-        };
-        // weight_a = inverse_a · Π_{b≠a}(s − t_b), from prefix and suffix products.
-        let mut weights = [0.0; HISTORY_POINTS];
-        let mut prefix = 1.0;
-        for (a, w) in weights.iter_mut().enumerate().take(m) {
-            *w = inverse[a] * prefix;
-            prefix *= s - times[a];
+            *inv = 1.0 / denominator;
         }
-        let mut suffix = 1.0;
-        for a in (0..m).rev() {
-            weights[a] *= suffix;
-            suffix *= s - times[a];
+        Window {
+            j,
+            len: n,
+            first: lo,
+            count: times.len(),
+            inverse,
         }
-        out.fill(0.0);
-        for (a, w) in weights.iter().enumerate().take(m) {
-            let at = (lo + a) * c + channels.start;
-            for (o, v) in out.iter_mut().zip(&self.values[at..at + channels.len()]) {
-                *o += w * v;
-            }
+    }
+}
+
+/// out_k = Σ_a weight_a · values[a·stride + k] over the window `times` (at most
+/// [`HISTORY_POINTS`]) with denominators `inverse`, where weight_a = inverse_a ·
+/// Π_{b≠a}(s − t_b) comes from prefix and suffix products.
+#[inline(always)]
+fn interpolate(
+    s: f64,
+    times: &[f64],
+    inverse: &[f64],
+    values: &[f64],
+    stride: usize,
+    out: &mut [f64],
+) {
+    let m = times.len();
+    let (inverse, values) = (&inverse[..m], &values[..(m - 1) * stride + out.len()]);
+    let mut weights = [0.0; HISTORY_POINTS];
+    let weights = &mut weights[..m];
+    let mut prefix = 1.0;
+    for a in 0..m {
+        weights[a] = inverse[a] * prefix;
+        prefix *= s - times[a];
+    }
+    let mut suffix = 1.0;
+    for a in (0..m).rev() {
+        weights[a] *= suffix;
+        suffix *= s - times[a];
+    }
+    for (k, o) in out.iter_mut().enumerate() {
+        let mut sum = 0.0;
+        for (a, w) in weights.iter().enumerate() {
+            sum += w * values[a * stride + k];
         }
+        *o = sum;
     }
 }
 
@@ -1545,6 +1593,39 @@ mod tests {
             [0.0, 0.0],
             "the initial values before the first sample"
         );
+    }
+
+    #[test]
+    fn a_lookup_near_the_newest_sample_widens_its_window_as_samples_arrive() {
+        // A cubic is interpolated exactly by any window of four or more samples; near the
+        // newest sample the window is one-sided and short, and must take in the samples
+        // recorded after the first lookup (a kept window would stay at two samples).
+        let cubic = |t: f64| t * t * t - 2.0 * t;
+        let mut h = History {
+            width: 1,
+            initial: vec![0.0],
+            ..History::default()
+        };
+        let cursor = Cursor::default();
+        let mut out = [0.0];
+        h.push(0.0, &[cubic(0.0)]);
+        h.push(0.1, &[cubic(0.1)]);
+        h.at(0.05, 0..1, &cursor, &mut out);
+        let linear = 0.5 * (cubic(0.0) + cubic(0.1));
+        assert!((out[0] - linear).abs() < 1e-15, "two samples: {}", out[0]);
+        for k in 2..12 {
+            let t = 0.1 * k as f64;
+            h.push(t, &[cubic(t)]);
+        }
+        h.at(0.05, 0..1, &cursor, &mut out);
+        assert!(
+            (out[0] - cubic(0.05)).abs() < 1e-14,
+            "twelve samples: {}",
+            out[0]
+        );
+        let mut fresh = [0.0];
+        h.at(0.05, 0..1, &Cursor::default(), &mut fresh);
+        assert_eq!(out, fresh, "a kept window reads as a fresh one");
     }
 
     #[test]
