@@ -4,7 +4,8 @@
 //! inputs come from [`DelayLine`]s. A step is split at every switching instant of a delayed
 //! signal, and each piece is advanced by the exact solution for its constant or ramped
 //! inputs ([`Discretizer`]). Work buffers are allocated once, so a steady step allocates
-//! nothing; outputs are cached for the instant and inputs they were computed for.
+//! nothing; outputs and their rates are cached for the instant and inputs they were computed
+//! for.
 
 use crate::history::DelayLine;
 use crate::network::Network;
@@ -37,6 +38,20 @@ struct Work {
     cached: bool,
     t: f64,
     external: Vec<f64>,
+    /// Whether `zd` holds the output rates for (`rates_t`, `rates_external`,
+    /// `rates_slopes`).
+    rates_cached: bool,
+    rates_t: f64,
+    rates_external: Vec<f64>,
+    rates_slopes: Vec<f64>,
+}
+
+impl Work {
+    /// Forgets the cached outputs and rates (the state or the lines changed).
+    fn stale(&mut self) {
+        self.cached = false;
+        self.rates_cached = false;
+    }
 }
 
 /// The bilinear (Tustin) discretization of a network at one sample period T, in the causal
@@ -129,6 +144,10 @@ impl HeldSystem {
             cached: false,
             t: 0.0,
             external: vec![0.0; external],
+            rates_cached: false,
+            rates_t: 0.0,
+            rates_external: vec![0.0; external],
+            rates_slopes: vec![0.0; external],
         };
         Self {
             disc: Discretizer::new(s.a.clone(), s.b.clone()),
@@ -157,7 +176,7 @@ impl HeldSystem {
             Some(p) => match Tustin::new(&self.system, p) {
                 Some(t) => {
                     self.tustin = Some(t);
-                    self.work.cached = false;
+                    self.work.stale();
                     true
                 }
                 None => false,
@@ -176,7 +195,7 @@ impl HeldSystem {
         let Work { w, z, .. } = &mut self.work;
         tustin.cd.product(&self.x, z);
         tustin.dd.add_product(w, z);
-        self.work.cached = false;
+        self.work.stale();
         &self.work.z
     }
 
@@ -198,7 +217,7 @@ impl HeldSystem {
         for line in &mut self.lines {
             line.prune(t + period);
         }
-        self.work.cached = false;
+        self.work.stale();
     }
 
     /// The continuous-time form for reference solutions: the network with `extra` external
@@ -297,7 +316,7 @@ impl HeldSystem {
             }
         }
         self.system = s;
-        self.work.cached = false;
+        self.work.stale();
         true
     }
 
@@ -374,11 +393,29 @@ impl HeldSystem {
     /// `external_slopes` (empty: held): ż = C (A x + B w) + D ẇ, the delayed inputs' slopes
     /// included.
     pub fn output_rates(&mut self, t: f64, external: &[f64], external_slopes: &[f64]) -> &[f64] {
+        let same = |a: &[f64], b: &[f64]| {
+            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+        };
+        let work = &self.work;
+        if work.rates_cached
+            && work.rates_t.to_bits() == t.to_bits()
+            && same(&work.rates_external, external)
+            && same(&work.rates_slopes, external_slopes)
+        {
+            return &self.work.zd;
+        }
         self.fill_inputs(t, 0.0, 0.0, external, external_slopes);
         let Work { w, ws, zd, .. } = &mut self.work;
         self.ca.product(&self.x, zd);
         self.cb.add_product(w, zd);
         self.d.add_product(ws, zd);
+        let work = &mut self.work;
+        work.rates_t = t;
+        work.rates_external.clear();
+        work.rates_external.extend_from_slice(external);
+        work.rates_slopes.clear();
+        work.rates_slopes.extend_from_slice(external_slopes);
+        work.rates_cached = true;
         &self.work.zd
     }
 
@@ -387,7 +424,7 @@ impl HeldSystem {
         self.lines[line].record(t, values, slopes);
         if self.lines[line].delay() == 0.0 {
             // Without a dead time the record acts at once: cached outputs are stale.
-            self.work.cached = false;
+            self.work.stale();
         }
     }
 
@@ -433,7 +470,7 @@ impl HeldSystem {
         for line in &mut self.lines {
             line.prune(t + h);
         }
-        self.work.cached = false;
+        self.work.stale();
     }
 
     /// Records `entering` (the held values that enter the single dead time from `t` on) and
@@ -496,7 +533,7 @@ impl HeldSystem {
                     line.reset_to(&delayed[offset..offset + width]);
                     offset += width;
                 }
-                self.work.cached = false;
+                self.work.stale();
                 true
             }
             _ => false,
@@ -512,7 +549,7 @@ impl HeldSystem {
         {
             *x += scale * d;
         }
-        self.work.cached = false;
+        self.work.stale();
     }
 
     /// How output `row` changes per unit of [`HeldSystem::shift_state`] along `direction`
@@ -565,7 +602,7 @@ impl Persist for HeldSystem {
         }
         self.x = x;
         self.lines = lines;
-        self.work.cached = false;
+        self.work.stale();
         Ok(())
     }
 }

@@ -226,3 +226,26 @@ fn asking_for_output_rates_with_a_slope_leaves_a_held_step_held() {
     assert_eq!(asked.outputs(h, &[u])[0], plain.outputs(h, &[u])[0]);
     assert!((plain.outputs(h, &[u])[0] - want).abs() <= 1e-12 * want);
 }
+
+#[test]
+fn output_rates_asked_again_are_kept_and_follow_the_state_inputs_and_slopes() {
+    // ẏ = (k·u − y)/T for the lag, at every asked instant, input and slope; a repeated
+    // question is answered from the cache, and anything that moves the state refreshes it.
+    let (k, t, h) = (2.0, 4.0, 0.5);
+    let mut lag = external_lag(k, t);
+    let rate = |lag: &mut HeldSystem, at: f64, u: f64, du: f64| {
+        let y = lag.outputs(at, &[u])[0];
+        let got = lag.output_rates(at, &[u], &[du])[0];
+        let want = (k * u - y) / t;
+        assert!((got - want).abs() <= 1e-14, "at {at}: {got} against {want}");
+        got
+    };
+    let first = rate(&mut lag, 0.0, 1.0, 0.5);
+    assert_eq!(rate(&mut lag, 0.0, 1.0, 0.5), first, "asked again");
+    rate(&mut lag, 0.0, 1.5, 0.5);
+    lag.advance(0.0, h, &[1.0], &[0.5]);
+    let moved = rate(&mut lag, h, 1.0, 0.5);
+    assert_ne!(moved, first, "the state moved over the step");
+    lag.shift_state(0, &[1.0], 0.25);
+    assert_ne!(rate(&mut lag, h, 1.0, 0.5), moved, "a shifted state");
+}
