@@ -210,9 +210,13 @@ impl Discretizer {
         if m > 0 {
             e.gamma0.add_product(w, out);
             if let (Some(s), Some(g1)) = (slope, &e.gamma1) {
-                for (i, o) in out.iter_mut().enumerate() {
-                    let row = &g1[i * m..(i + 1) * m];
-                    for (g, sk) in row.iter().zip(s) {
+                // Column by column, each state still adds its terms in input order; a held
+                // input's column adds nothing (zero times a finite entry) and is skipped.
+                for (k, sk) in s.iter().enumerate() {
+                    if *sk == 0.0 {
+                        continue;
+                    }
+                    for (o, g) in out.iter_mut().zip(g1[k..].iter().step_by(m)) {
                         *o += g * sk;
                     }
                 }
