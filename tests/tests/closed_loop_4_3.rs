@@ -257,3 +257,27 @@ fn results_converge_at_first_order_held_and_second_order_ramped() {
     let last = d[d.len() - 2] / d[d.len() - 1];
     assert!((1.8..2.6).contains(&last), "MAADC difference ratio {last}");
 }
+
+#[test]
+fn a_run_kept_to_its_metrics_records_only_their_columns_and_gives_the_same_metrics() {
+    // Metrics-only runs (the h/2 and h/4 runs, sweeps) read just the metrics' signals from
+    // the FMUs: their metrics are those of the full run to the bit, and they keep no trace.
+    let mut s = scenario();
+    s.stop = 60.0;
+    let fmus = s.import(&fmu_dir()).unwrap();
+    for case in ["maadc_noise", "aadc"] {
+        let full = run(&s, &fmus, case, None);
+        let options = RunOptions {
+            metrics_only: true,
+            ..Default::default()
+        };
+        let lean = s.run_case(s.case(case).unwrap(), &fmus, &options).unwrap();
+        assert_eq!(lean.metrics, full.metrics, "{case}");
+        assert!(
+            full.trace.rows.len() > 1000,
+            "{case}: the full run keeps its trace"
+        );
+        assert!(lean.trace.rows.is_empty(), "{case}: nothing kept");
+        assert_eq!(lean.trace.columns, ["time", "controller.r", "plant.y"]);
+    }
+}

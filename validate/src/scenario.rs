@@ -729,6 +729,16 @@ impl Scenario {
         case: Option<&Case>,
         fmus: &'a BTreeMap<String, Fmu>,
     ) -> Result<Master<'a>, MasterError> {
+        self.master_recording(case, fmus, &self.record)
+    }
+
+    /// As [`Scenario::master`], recording `record` instead of the scenario's columns.
+    fn master_recording<'a>(
+        &self,
+        case: Option<&Case>,
+        fmus: &'a BTreeMap<String, Fmu>,
+        record: &[String],
+    ) -> Result<Master<'a>, MasterError> {
         let mut master = Master::new(fmus.iter().map(|(n, f)| (n.clone(), f)).collect());
         let mut parameters = self.parameters.clone();
         let mut signals = self.signals.clone();
@@ -747,7 +757,7 @@ impl Scenario {
         for (to, signal) in signals {
             master.drive(&to, signal)?;
         }
-        for r in &self.record {
+        for r in record {
             master.record(r)?;
         }
         Ok(master)
@@ -837,10 +847,29 @@ impl Scenario {
         options: &RunOptions,
     ) -> Result<CaseResult, ScenarioError> {
         let err = |e| ScenarioError::Run(self.label(), case.name.clone(), Box::new(e));
-        let master = self.master(Some(case), fmus).map_err(err)?;
+        // A run that keeps nothing but its metrics records only the columns they use.
+        let measured = |name: &String| {
+            self.metrics.iter().any(|m| {
+                [&m.signal, &m.reference].contains(&name)
+                    && self.record.contains(&m.signal)
+                    && self.record.contains(&m.reference)
+            })
+        };
+        let record: Vec<String> = if options.metrics_only && options.csv.is_none() {
+            self.record
+                .iter()
+                .filter(|r| measured(r))
+                .cloned()
+                .collect()
+        } else {
+            self.record.clone()
+        };
+        let master = self
+            .master_recording(Some(case), fmus, &record)
+            .map_err(err)?;
         let experiment = self.experiment(Some(case), options);
         let steps = experiment.steps().map_err(err)?;
-        let column = |name: &str| self.record.iter().position(|r| r == name).map(|i| i + 1);
+        let column = |name: &str| record.iter().position(|r| r == name).map(|i| i + 1);
         let metrics = self
             .metrics
             .iter()
