@@ -1,6 +1,12 @@
 #!/usr/bin/env bash
-# Builds every crate in release and writes every .fmu into target/fmus.
+# Builds every crate in release, the FMU libraries once more whole-program optimized
+# (profile fmu), and writes every .fmu into target/fmus.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --workspace --locked
-target/release/quell --quiet package --out target/fmus
+libraries=()
+for crate in fmu/cdylib/* plants/cdylib/*; do
+  libraries+=(-p "$(basename "$crate")")
+done
+cargo build --profile fmu --locked "${libraries[@]}"
+target/release/quell --quiet package --binaries target/fmu --out target/fmus

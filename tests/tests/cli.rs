@@ -558,3 +558,54 @@ fn a_run_that_fails_in_an_fmu_fails_its_assertion_and_the_other_scenarios_go_on(
         "{junit}"
     );
 }
+
+#[test]
+fn package_takes_the_libraries_of_binaries_and_names_a_missing_one() {
+    // scripts/package.sh packages the whole-program optimized libraries of target/fmu.
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    std::fs::create_dir_all(d.join("empty")).unwrap();
+    let spec = root().join("fmu/specs/test_problem_a_aadc.toml");
+    let spec = spec.to_str().unwrap();
+    let o = run_in(
+        d,
+        &[
+            "package",
+            "--controller",
+            spec,
+            "--binaries",
+            "empty",
+            "--out",
+            "out",
+        ],
+    );
+    assert_fails(&o, 2, &["empty/libquell_siso_controller.so", "not found"]);
+    assert!(!d.join("out").exists(), "nothing written");
+    let binaries = root().join("target/fmu");
+    let o = run_in(
+        d,
+        &[
+            "-q",
+            "package",
+            "--controller",
+            spec,
+            "--binaries",
+            binaries.to_str().unwrap(),
+            "--out",
+            "out",
+        ],
+    );
+    assert!(o.status.success(), "{}", stderr(&o));
+    let fmu = std::fs::File::open(d.join("out/TestProblemAAadc.fmu")).unwrap();
+    let mut archive = zip::ZipArchive::new(fmu).unwrap();
+    let mut packaged = Vec::new();
+    std::io::Read::read_to_end(
+        &mut archive
+            .by_name("binaries/linux64/quell_testproblemaaadc.so")
+            .unwrap(),
+        &mut packaged,
+    )
+    .unwrap();
+    let built = std::fs::read(binaries.join("libquell_siso_controller.so")).unwrap();
+    assert!(packaged == built, "the packaged library is target/fmu's");
+}

@@ -11,8 +11,10 @@ use std::path::PathBuf;
   quell package --controller my_pid_imc.toml --out my_fmus
   quell package --plant heater.toml --controller heater_maadc.toml
   quell package --source my_test_signals.toml --out my_fmus
+  quell package --binaries target/fmu            binaries of cargo build --profile fmu
 
-The FMU binaries are taken from the folder of this executable (cargo build --release).")]
+The FMU binaries are taken from --binaries, by default the folder of this executable
+(cargo build --release).")]
 pub struct Args {
     /// A controller spec to package (repeatable). Without --controller, --plant or --source,
     /// every built-in FMU and every spec of --controller-specs, --plant-specs and
@@ -37,13 +39,19 @@ pub struct Args {
     /// Folder of the shipped signal-source specs.
     #[arg(long, default_value = "fmu/sources", value_name = "DIR")]
     source_specs: PathBuf,
+    /// Folder of the built FMU libraries (libquell_*.so); default: this executable's folder.
+    #[arg(long, value_name = "DIR")]
+    binaries: Option<PathBuf>,
 }
 
 pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
-    let binary_dir = std::env::current_exe()
-        .ok()
-        .and_then(|exe| exe.parent().map(PathBuf::from))
-        .ok_or_else(|| Failure::error("cannot locate the folder of this executable"))?;
+    let binary_dir = match args.binaries {
+        Some(dir) => dir,
+        None => std::env::current_exe()
+            .ok()
+            .and_then(|exe| exe.parent().map(PathBuf::from))
+            .ok_or_else(|| Failure::error("cannot locate the folder of this executable"))?,
+    };
     let date = std::env::var("QUELL_GENERATION_DATE").ok();
     let paths = if args.controller.is_empty() && args.plant.is_empty() && args.source.is_empty() {
         quell_package::package_all(
