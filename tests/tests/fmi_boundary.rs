@@ -242,6 +242,22 @@ fn unsupported_calls_fail_loudly() {
         inst.get_real_output_derivative(0, 1),
         &["fmi2GetRealOutputDerivatives", "\"r\"", "not an output"],
     );
+    expect_error(
+        inst.set_real_input_derivative(0, 1, f64::NAN),
+        &[
+            "fmi2SetRealInputDerivatives",
+            "\"r\"",
+            "not a finite number",
+        ],
+    );
+    expect_error(
+        inst.set_real_input_derivative(999, 1, 1.0),
+        &["fmi2SetRealInputDerivatives", "999"],
+    );
+    expect_error(
+        inst.get_real_output_derivative(999, 1),
+        &["fmi2GetRealOutputDerivatives", "999"],
+    );
     inst.set_real_input_derivative(0, 1, 1.0).unwrap();
     inst.get_real_output_derivative(2, 1).unwrap();
     inst.do_step(0.0, 0.01).unwrap();

@@ -21,7 +21,7 @@ use crate::describe::LOG_CATEGORIES;
 use crate::model::{Kind, Model, Setup, Step, Variable};
 use crate::state::{Bytes, Writer};
 use crate::status::Status;
-use crate::values::{Access, Layout, Phase, Values};
+use crate::values::{Access, Derivative, Layout, Phase, Values};
 use quell_modeldescription::{Causality, Variability};
 use std::collections::HashMap;
 
@@ -771,12 +771,44 @@ impl<M: Model> Instance<M> {
         values: &[f64],
     ) -> Status {
         const FUNC: &str = "fmi2SetRealInputDerivatives";
-        if let Err(s) = self.expect_state(FUNC, WRITABLE) {
-            return s;
+        // Finite first derivatives of continuous inputs pass every check below.
+        let index = self.layout.index();
+        let plain = WRITABLE.contains(&self.sim.state)
+            && vrs.iter().zip(orders).zip(values).all(|((vr, order), x)| {
+                *order == 1
+                    && x.is_finite()
+                    && index
+                        .slot(Access::Real, *vr)
+                        .is_some_and(|slot| self.layout.derivative(slot) == Derivative::Input)
+            });
+        if !plain {
+            if let Err(s) = self.check_input_derivatives(vrs, orders, values) {
+                return s;
+            }
         }
-        if let Err(s) = self.check_vrs(FUNC, Access::Real, vrs) {
-            return s;
+        for (vr, x) in vrs.iter().zip(values) {
+            let slot = self.slot(Access::Real, *vr);
+            self.sim.values.slopes[slot] = *x;
+            self.sim.values.sloped |= *x != 0.0;
         }
+        self.sim.values.interpolating = true;
+        self.sim.rates_valid = false;
+        self.trace(|| format!("{FUNC}(vr={vrs:?}, value={values:?})"));
+        Status::Ok
+    }
+
+    /// The checks of fmi2SetRealInputDerivatives, each refusal logged with its reason.
+    #[cold]
+    #[inline(never)]
+    fn check_input_derivatives(
+        &self,
+        vrs: &[u32],
+        orders: &[i32],
+        values: &[f64],
+    ) -> Result<(), Status> {
+        const FUNC: &str = "fmi2SetRealInputDerivatives";
+        self.expect_state(FUNC, WRITABLE)?;
+        self.check_vrs(FUNC, Access::Real, vrs)?;
         for (k, vr) in vrs.iter().enumerate() {
             let (index, _) = self.layout.find(Access::Real, *vr).expect("checked");
             let v = &self.layout.variables[index];
@@ -795,21 +827,13 @@ impl<M: Model> Instance<M> {
                 None
             };
             if let Some(why) = why {
-                return self.fail(
+                return Err(self.fail(
                     Status::Error,
                     format!("{FUNC}: \"{}\" (vr {vr}): {why}; nothing was set", v.name),
-                );
+                ));
             }
         }
-        for (vr, x) in vrs.iter().zip(values) {
-            let slot = self.slot(Access::Real, *vr);
-            self.sim.values.slopes[slot] = *x;
-            self.sim.values.sloped |= *x != 0.0;
-        }
-        self.sim.values.interpolating = true;
-        self.sim.rates_valid = false;
-        self.trace(|| format!("{FUNC}(vr={vrs:?}, value={values:?})"));
-        Status::Ok
+        Ok(())
     }
 
     /// fmi2GetRealOutputDerivatives: first derivatives (order 1) of Real outputs at the
@@ -821,12 +845,36 @@ impl<M: Model> Instance<M> {
         out: &mut [f64],
     ) -> Status {
         const FUNC: &str = "fmi2GetRealOutputDerivatives";
-        if let Err(s) = self.expect_state(FUNC, &[StepComplete, StepFailed, Terminated]) {
+        // First derivatives of outputs, while stepping, pass every check below.
+        let index = self.layout.index();
+        let plain = self.sim.state == StepComplete
+            && vrs.iter().zip(orders).all(|(vr, order)| {
+                *order == 1
+                    && index
+                        .slot(Access::Real, *vr)
+                        .is_some_and(|slot| self.layout.derivative(slot) == Derivative::Output)
+            });
+        if !plain {
+            if let Err(s) = self.check_output_derivatives(vrs, orders) {
+                return s;
+            }
+        }
+        if let Err(s) = self.refresh_rates(FUNC) {
             return s;
         }
-        if let Err(s) = self.check_vrs(FUNC, Access::Real, vrs) {
-            return s;
+        for (o, vr) in out.iter_mut().zip(vrs) {
+            *o = self.sim.values.rates[self.slot(Access::Real, *vr)];
         }
+        Status::Ok
+    }
+
+    /// The checks of fmi2GetRealOutputDerivatives, each refusal logged with its reason.
+    #[cold]
+    #[inline(never)]
+    fn check_output_derivatives(&self, vrs: &[u32], orders: &[i32]) -> Result<(), Status> {
+        const FUNC: &str = "fmi2GetRealOutputDerivatives";
+        self.expect_state(FUNC, &[StepComplete, StepFailed, Terminated])?;
+        self.check_vrs(FUNC, Access::Real, vrs)?;
         for (k, vr) in vrs.iter().enumerate() {
             let (index, _) = self.layout.find(Access::Real, *vr).expect("checked");
             let v = &self.layout.variables[index];
@@ -841,19 +889,13 @@ impl<M: Model> Instance<M> {
                 None
             };
             if let Some(why) = why {
-                return self.fail(
+                return Err(self.fail(
                     Status::Error,
                     format!("{FUNC}: \"{}\" (vr {vr}): {why}", v.name),
-                );
+                ));
             }
         }
-        if let Err(s) = self.refresh_rates(FUNC) {
-            return s;
-        }
-        for (o, vr) in out.iter_mut().zip(vrs) {
-            *o = self.sim.values.rates[self.slot(Access::Real, *vr)];
-        }
-        Status::Ok
+        Ok(())
     }
 
     /// fmi2DoStep.

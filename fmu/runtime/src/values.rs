@@ -201,6 +201,19 @@ pub struct Layout {
     /// Per Real slot: the [min, max] of an input while stepping; NaN bounds for any other
     /// variable (whose sets take the full checks).
     stepping_inputs: Vec<(f64, f64)>,
+    /// Per Real slot: what its first derivative may be (the rest are refused with a reason).
+    derivatives: Vec<Derivative>,
+}
+
+/// Which first derivative (order 1) a Real variable has in the FMI calls.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Derivative {
+    /// A continuous input: fmi2SetRealInputDerivatives.
+    Input,
+    /// An output: fmi2GetRealOutputDerivatives.
+    Output,
+    /// Neither.
+    None,
 }
 
 impl Layout {
@@ -254,6 +267,18 @@ impl Layout {
                 }
             })
             .collect();
+        let derivatives = (0..index.count(Access::Real))
+            .map(|slot| {
+                let v = &variables[index.declaration(Access::Real, slot)];
+                match v.causality {
+                    Causality::Input if v.variability == Variability::Continuous => {
+                        Derivative::Input
+                    }
+                    Causality::Output => Derivative::Output,
+                    _ => Derivative::None,
+                }
+            })
+            .collect();
         Ok(Self {
             variables,
             index: Arc::new(index),
@@ -261,6 +286,7 @@ impl Layout {
             forbidden,
             real_outputs,
             stepping_inputs,
+            derivatives,
         })
     }
 
@@ -283,6 +309,12 @@ impl Layout {
     pub fn stepping_input_accepts(&self, slot: usize, x: f64) -> bool {
         let (lo, hi) = self.stepping_inputs[slot];
         x.is_finite() && x >= lo && x <= hi
+    }
+
+    /// Which first derivative the Real in `slot` has.
+    #[inline]
+    pub fn derivative(&self, slot: usize) -> Derivative {
+        self.derivatives[slot]
     }
 
     /// Whether setting Real `slot` can change an output at once (direct feedthrough, or not
