@@ -185,6 +185,8 @@ pub struct NonlinearPlant {
     dv: Vec<f64>,
     /// Internal steps of the last doStep (a diagnostic, not part of the FMU state).
     internal_steps: usize,
+    /// The model's number of outputs.
+    outputs: usize,
 }
 
 /// 1/ρ(J) of the drift's Jacobian at `x` (finite differences), or infinity.
@@ -272,6 +274,7 @@ impl Model for NonlinearPlant {
         }
         let m = model.inputs().len();
         Ok(Self {
+            outputs: model.outputs().len(),
             time_scale: fastest_time_scale(&model, &x),
             model,
             state: State { x, suggestion: 0.0 },
@@ -304,7 +307,7 @@ impl Model for NonlinearPlant {
     fn calculate_output_rates(&mut self, _t: f64, values: &mut Values) {
         self.read(values);
         let x = &self.state.x;
-        for i in 0..self.model.outputs().len() {
+        for i in 0..self.outputs {
             let drift = lie_f(&self.model, x, i, 1);
             let forced: f64 = (0..self.v.len())
                 .map(|j| lie_g_lie_f(&self.model, x, i, j, 0) * self.v[j])
@@ -421,7 +424,7 @@ impl NonlinearPlant {
     /// The plant as a continuous-time block from its current state, with the value
     /// references of its ports.
     pub fn ode_block(&self) -> quell_control::ode_loop::Labeled {
-        let (m, p, n) = (self.v.len(), self.model.outputs().len(), self.state.x.len());
+        let (m, p, n) = (self.v.len(), self.outputs, self.state.x.len());
         let range = |base: u32, k: usize| (0..k as u32).map(move |j| base + j);
         quell_control::ode_loop::Labeled {
             block: Box::new(PlantBlock {

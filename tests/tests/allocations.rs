@@ -1,7 +1,8 @@
 //! A steady FMU step allocates nothing: for every linear FMU kind (the two built-in models and
 //! every shipped linear controller and plant spec), a counting global allocator sees zero heap
 //! allocations over 1000 steady exchange steps (set every Real input, get every Real output,
-//! fmi2DoStep), after a warm-up that fills the dead-time buffers. The instances are the
+//! fmi2DoStep; every other step also sets every input's derivative and gets every output's),
+//! after a warm-up that fills the dead-time buffers. The instances are the
 //! runtime's own (`quell_fmu::instance::Instance`, what the C boundary calls), built in this
 //! process so that the allocator sees the model's code. The nonlinear kinds (their adaptive
 //! integration included) are held to the same rule over 100 steps; the count per internal
@@ -112,6 +113,9 @@ fn steady<M: Model>(text: Option<&str>, h: f64, warm: usize, steps: usize) -> (u
     let (inputs, outputs, internal) = reals::<M>(&config);
     let vrs: Vec<u32> = inputs.iter().map(|(vr, _)| *vr).collect();
     let mut out = vec![0.0; outputs.len()];
+    let mut rates = vec![0.0; outputs.len()];
+    let (mut slopes, input_orders) = (vec![0.0; vrs.len()], vec![1; vrs.len()]);
+    let output_orders = vec![1; outputs.len()];
     let mut count = [0i32];
     let mut t = 0.0;
     let mut internal_steps = 0;
@@ -124,6 +128,17 @@ fn steady<M: Model>(text: Option<&str>, h: f64, warm: usize, steps: usize) -> (u
             start + 1e-3 * start.abs().max(1.0) * (1.0 + (phase + k as f64).sin())
         });
         assert_eq!(set, Status::Ok);
+        if n % 2 == 1 {
+            // Every other step ramps its inputs, as a master with second-order coupling
+            // does: input slopes in, output derivatives out.
+            for (k, slope) in slopes.iter_mut().enumerate() {
+                *slope = 1e-3 * inputs[k].1.abs().max(1.0) * (phase + k as f64).cos();
+            }
+            let set = inst.set_real_input_derivatives(&vrs, &input_orders, &slopes);
+            assert_eq!(set, Status::Ok);
+            let got = inst.get_real_output_derivatives(&outputs, &output_orders, &mut rates);
+            assert_eq!(got, Status::Ok);
+        }
         assert_eq!(inst.get_real(&outputs, &mut out), Status::Ok);
         let s = inst.do_step(*t, h);
         assert!(matches!(s, Status::Ok | Status::Warning), "{s:?}");

@@ -18,7 +18,7 @@
 //! The observer starts at z = 0 (the thesis notes its large initial error).
 
 use super::lie::{lie_f, lie_g_lie_f};
-use super::ControlAffine;
+use super::{ControlAffine, Values};
 use crate::error::DesignError;
 use crate::persist::{Persist, PersistError, Reader};
 use nalgebra::{Matrix2, Vector2};
@@ -101,7 +101,7 @@ impl<M: ControlAffine + Clone> ChenObserver<M> {
     pub fn estimate_rate(&self, x: &[f64], dx: &[f64], u: f64) -> f64 {
         let dz = self.rate(&self.z, x, u);
         let eps = 1e-7;
-        let shifted = |sign: f64| -> Vec<f64> {
+        let shifted = |sign: f64| -> Values<f64> {
             x.iter()
                 .enumerate()
                 .map(|(k, v)| v + sign * eps * dx.get(k).copied().unwrap_or(0.0))

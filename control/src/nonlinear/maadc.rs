@@ -710,11 +710,20 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     /// `dr`, `dy`: the directional derivative along (ṡ, dr, dy) by a central difference
     /// (relative accuracy about 1e-8; enough for second-order coupling).
     pub fn rates(&self, setpoint: f64, y: f64, dr: f64, dy: f64) -> NonlinearOutputs {
-        let mut c = self.clone();
-        c.start(setpoint, y);
-        let mut ds = vec![0.0; c.state.len()];
-        c.field(&c.state.clone(), setpoint, y, 0.0, Drive::Own, &mut ds);
-        let scale = c
+        if !self.started {
+            // Before the first step: from the states the first step starts from.
+            let mut c = self.clone();
+            c.start(setpoint, y);
+            return c.started_rates(setpoint, y, dr, dy);
+        }
+        self.started_rates(setpoint, y, dr, dy)
+    }
+
+    /// [`NonlinearMaadc::rates`] once started (nothing allocated for states of up to 16).
+    fn started_rates(&self, setpoint: f64, y: f64, dr: f64, dy: f64) -> NonlinearOutputs {
+        let mut ds: smallvec::SmallVec<[f64; 16]> = smallvec::smallvec![0.0; self.state.len()];
+        self.field(&self.state, setpoint, y, 0.0, Drive::Own, &mut ds);
+        let scale = self
             .state
             .iter()
             .zip(&ds)
@@ -724,13 +733,13 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
             .min((1.0 + y.abs()) / dy.abs().max(1e-300));
         let eps = 1e-6 * scale.min(1.0);
         let at = |sign: f64| {
-            let s: Vec<f64> = c
+            let s: smallvec::SmallVec<[f64; 16]> = self
                 .state
                 .iter()
                 .zip(&ds)
                 .map(|(s, d)| s + sign * eps * d)
                 .collect();
-            c.signals(&s, setpoint + sign * eps * dr, y + sign * eps * dy)
+            self.signals(&s, setpoint + sign * eps * dr, y + sign * eps * dy)
         };
         let (p, m) = (at(1.0), at(-1.0));
         let d = |a: f64, b: f64| (a - b) / (2.0 * eps);

@@ -856,10 +856,16 @@ impl Model for NonlinearSpecController {
         let (dy, dx, du) = self.slopes(values);
         match &mut self.state.runtime {
             Runtime::StateDob(dob, started) => {
-                let mut d = (**dob).clone();
-                if !*started {
-                    d.initialize(&y, &x, &u);
-                }
+                // Before the first step, from a copy started as the first step starts; after
+                // it the estimator itself answers (its filters only cache what they compute).
+                let mut fresh;
+                let d = if *started {
+                    &mut **dob
+                } else {
+                    fresh = (**dob).clone();
+                    fresh.initialize(&y, &x, &u);
+                    &mut fresh
+                };
                 let rates = d.estimate_rate(t, &y, &x, &u, &dy, &dx, &du);
                 for (j, r) in rates.iter().enumerate() {
                     values.set_rate(vr::ESTIMATE + j as u32, *r);
