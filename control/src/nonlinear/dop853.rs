@@ -138,6 +138,9 @@ const E3: [f64; STAGES + 1] = [
     0.0,
 ];
 
+/// The stages whose error weights (E5, E3) are not zero: the others add nothing.
+const ERROR_STAGES: [usize; 8] = [0, 5, 6, 7, 8, 9, 10, 11];
+
 /// Times of the three extra stages of the interpolant, as fractions of the step.
 const C_EXTRA: [f64; 3] = [0.1, 0.2, 0.777777777777777777777777777778];
 
@@ -383,7 +386,7 @@ impl Dop853 {
             }
             counted += 1;
             let (mut a, mut b) = (0.0, 0.0);
-            for s in 0..=STAGES {
+            for s in ERROR_STAGES {
                 a += E5[s] * self.k[s][i];
                 b += E3[s] * self.k[s][i];
             }
@@ -533,6 +536,14 @@ impl Dop853 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_error_stages_hold_every_non_zero_error_weight() {
+        for s in 0..=STAGES {
+            let listed = ERROR_STAGES.contains(&s);
+            assert_eq!(listed, E5[s] != 0.0 || E3[s] != 0.0, "stage {s}");
+        }
+    }
 
     #[test]
     fn the_coefficients_meet_the_order_conditions_of_the_quadrature_to_order_eight() {
