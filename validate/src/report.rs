@@ -7,7 +7,7 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 /// Most points drawn per curve (longer traces are thinned by a stride).
-const MAX_POINTS: usize = 6000;
+pub const MAX_POINTS: usize = 6000;
 
 /// Draws `column` of every case over time into an SVG file.
 pub fn plot(

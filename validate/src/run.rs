@@ -351,6 +351,8 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
                     &RunOptions {
                         csv: Some(&csv),
                         thin: true,
+                        // The trace is kept for the report's plots only.
+                        kept_rows: Some(crate::report::MAX_POINTS),
                         ..RunOptions::default()
                     },
                 )

@@ -290,8 +290,9 @@ pub struct CaseResult {
     pub name: String,
     /// Its label.
     pub label: String,
-    /// The trace: every row for runs of up to [`MAX_KEPT_ROWS`] rows, else evenly thinned
-    /// (first and last rows kept). Metrics always use every row.
+    /// The trace: every row for runs of up to [`MAX_KEPT_ROWS`] rows (or
+    /// [`RunOptions::kept_rows`]), else evenly thinned (first and last rows kept). Metrics
+    /// always use every row.
     pub trace: Trace,
     /// Metrics by metric name.
     pub metrics: BTreeMap<String, Metrics>,
@@ -327,6 +328,9 @@ pub struct RunOptions<'p> {
     pub thin: bool,
     /// Keep no trace in memory (only the metrics are wanted, as in a parameter sweep).
     pub metrics_only: bool,
+    /// Most rows of the kept trace, if not [`MAX_KEPT_ROWS`] (a plot needs no more than it
+    /// draws).
+    pub kept_rows: Option<usize>,
     /// Told the number of rows so far, every 4096 rows (a progress bar).
     pub progress: Option<RowProgress<'p>>,
 }
@@ -901,7 +905,9 @@ impl Scenario {
         let mut sink = CaseSink {
             metrics,
             kept: Trace::default(),
-            keep_stride: (steps + 1).div_ceil(MAX_KEPT_ROWS as u64).max(1),
+            keep_stride: (steps + 1)
+                .div_ceil(options.kept_rows.unwrap_or(MAX_KEPT_ROWS).max(1) as u64)
+                .max(1),
             last: None,
             csv,
             csv_stride,

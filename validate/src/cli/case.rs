@@ -84,6 +84,7 @@ pub fn run(args: Args, quiet: bool) -> Result<(), Failure> {
         thin: false,
         // The rows go to the CSV as they come; none is kept in memory.
         metrics_only: true,
+        kept_rows: None,
         progress: None,
     };
     let steps = scenario
