@@ -52,6 +52,24 @@ impl Work {
         self.cached = false;
         self.rates_cached = false;
     }
+
+    /// Whether `z` holds the outputs for instant `t` and `external`.
+    fn holds_outputs(&self, t: f64, external: &[f64]) -> bool {
+        self.cached && self.t.to_bits() == t.to_bits() && same_bits(&self.external, external)
+    }
+
+    /// Whether `zd` holds the output rates for instant `t`, `external` and `slopes`.
+    fn holds_rates(&self, t: f64, external: &[f64], slopes: &[f64]) -> bool {
+        self.rates_cached
+            && self.rates_t.to_bits() == t.to_bits()
+            && same_bits(&self.rates_external, external)
+            && same_bits(&self.rates_slopes, slopes)
+    }
+}
+
+/// Whether `a` and `b` hold the same values, bit for bit.
+fn same_bits(a: &[f64], b: &[f64]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
 /// The bilinear (Tustin) discretization of a network at one sample period T, in the causal
@@ -363,15 +381,7 @@ impl HeldSystem {
     /// with the same instant and inputs computes nothing).
     pub fn outputs(&mut self, t: f64, external: &[f64]) -> &[f64] {
         debug_assert_eq!(external.len(), self.external);
-        let hit = self.work.cached
-            && self.work.t.to_bits() == t.to_bits()
-            && self
-                .work
-                .external
-                .iter()
-                .zip(external)
-                .all(|(a, b)| a.to_bits() == b.to_bits());
-        if !hit {
+        if !self.work.holds_outputs(t, external) {
             self.fill_inputs(t, 0.0, 0.0, external, &[]);
             let Work { w, z, .. } = &mut self.work;
             self.c.product(&self.x, z);
@@ -393,15 +403,7 @@ impl HeldSystem {
     /// `external_slopes` (empty: held): ż = C (A x + B w) + D ẇ, the delayed inputs' slopes
     /// included.
     pub fn output_rates(&mut self, t: f64, external: &[f64], external_slopes: &[f64]) -> &[f64] {
-        let same = |a: &[f64], b: &[f64]| {
-            a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
-        };
-        let work = &self.work;
-        if work.rates_cached
-            && work.rates_t.to_bits() == t.to_bits()
-            && same(&work.rates_external, external)
-            && same(&work.rates_slopes, external_slopes)
-        {
+        if self.work.holds_rates(t, external, external_slopes) {
             return &self.work.zd;
         }
         self.fill_inputs(t, 0.0, 0.0, external, external_slopes);
@@ -446,14 +448,7 @@ impl HeldSystem {
         // rates) has filled them since.
         let reuse = external_slopes.iter().all(|s| *s == 0.0)
             && !self.work.external_ramp
-            && self.work.cached
-            && self.work.t.to_bits() == t.to_bits()
-            && self
-                .work
-                .external
-                .iter()
-                .zip(external)
-                .all(|(a, b)| a.to_bits() == b.to_bits());
+            && self.work.holds_outputs(t, external);
         for i in 0..offsets.len() {
             let at = offsets[i];
             let end = offsets.get(i + 1).copied().unwrap_or(h);
