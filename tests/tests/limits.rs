@@ -294,3 +294,44 @@ fn the_nonlinear_maadc_limits_are_tunable_and_a_rate_limit_needs_a_sample_period
     inst.do_step(t + 0.01, 0.01).unwrap();
     assert_eq!(inst.get_real(&[u]).unwrap()[0], bound);
 }
+
+#[test]
+fn siso_limits_tuned_while_running_act_at_once_and_a_refused_tuning_keeps_them() {
+    use quell_tests::{open, vr};
+    let fmu = open("FopdtImcMdob.fmu");
+    let inst = fmu.instantiate("tune").unwrap();
+    inst.setup_experiment(None, 0.0, None).unwrap();
+    inst.enter_initialization_mode().unwrap();
+    inst.exit_initialization_mode().unwrap();
+    let (r, y, u) = (vr(&fmu, "r"), vr(&fmu, "y"), vr(&fmu, "u"));
+    let (u_min, u_max) = (vr(&fmu, "u_min"), vr(&fmu, "u_max"));
+    inst.set_real(&[r, y], &[1.0, 0.0]).unwrap();
+    let mut t = 0.0;
+    for _ in 0..20 {
+        inst.do_step(t, 0.01).unwrap();
+        t += 0.01;
+    }
+    let free = inst.get_real(&[u]).unwrap()[0];
+    assert!(free > 0.0, "{free}");
+    // A range that binds, set while running: the output is the bound at once and stays.
+    let bound = 0.5 * free;
+    inst.set_real(&[u_max], &[bound]).unwrap();
+    assert_eq!(inst.get_real(&[u]).unwrap()[0], bound, "free {free}");
+    inst.do_step(t, 0.01).unwrap();
+    t += 0.01;
+    assert_eq!(inst.get_real(&[u]).unwrap()[0], bound);
+    // An inverted range is refused naming both limits, and the bound stays in force.
+    let err = inst
+        .set_real(&[u_min, u_max], &[1.0, 0.0])
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("u_min") && err.contains("u_max"), "{err}");
+    assert_eq!(inst.get_real(&[u_max]).unwrap()[0], bound);
+    inst.do_step(t, 0.01).unwrap();
+    t += 0.01;
+    assert_eq!(inst.get_real(&[u]).unwrap()[0], bound);
+    // Lifted again, the controller moves off the bound.
+    inst.set_real(&[u_max], &[f64::MAX]).unwrap();
+    inst.do_step(t, 0.01).unwrap();
+    assert!(inst.get_real(&[u]).unwrap()[0] > bound);
+}

@@ -232,10 +232,11 @@ impl Model for FopdtImcMdob {
     }
 
     fn tune(&mut self, _: &(), values: &Values) -> Result<(), String> {
-        self.actuator.configure(values)?;
+        let limits = self.actuator.limits(values)?;
         let design = design(values);
         let switched = design.dob != self.controller.design().dob;
         self.controller.retune(design).map_err(|e| e.to_string())?;
+        self.actuator.set = limits;
         if switched {
             self.actuator.modes.structure_changed();
         }

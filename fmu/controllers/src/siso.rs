@@ -228,7 +228,7 @@ pub(crate) fn siso_outputs(
     }
     let t = actuator.clock.as_ref().map_or(t, |c| c.sample_time(t));
     let (r, y) = (values.real(inputs.0), values.real(inputs.1));
-    let limits = actuator.current(values);
+    let limits = actuator.set;
     actuator.modes.sync(controller, t, r, y, values);
     let mut out = if actuator.clock.is_some() {
         controller.sample_outputs(t, r, y)
@@ -257,7 +257,7 @@ fn step_sampled(
     } else {
         (0.0, 0.0)
     };
-    let limits = actuator.current(values);
+    let limits = actuator.set;
     let manual = actuator.modes.manual(values);
     let anti_windup = manual || values.boolean(actuator.refs.3);
     while let Some(at) = actuator.clock.as_ref().and_then(|c| c.next_before(t + h)) {
@@ -328,7 +328,8 @@ impl Actuator {
         out
     }
 
-    /// Takes the limits the parameters set, or says why they are unusable.
+    /// Takes the limits the parameters set, or says why they are unusable. Every step reads
+    /// the limits taken here (at initialization and by each tuning), not the parameters.
     pub fn configure(&mut self, values: &Values) -> Result<(), String> {
         self.set = self.limits(values)?;
         Ok(())
@@ -348,19 +349,15 @@ impl Actuator {
 
     /// The limits the parameters set, or why they are unusable.
     pub fn limits(&self, values: &Values) -> Result<Limits, String> {
-        let limits = self.current(values);
-        match limits.problem() {
-            Some(why) => Err(format!("actuator limits: {why}")),
-            None => Ok(limits),
-        }
-    }
-
-    pub(crate) fn current(&self, values: &Values) -> Limits {
         let (lo, hi, rate, _) = self.refs;
-        Limits {
+        let limits = Limits {
             u_min: values.real(lo),
             u_max: values.real(hi),
             rate_max: values.real(rate),
+        };
+        match limits.problem() {
+            Some(why) => Err(format!("actuator limits: {why}")),
+            None => Ok(limits),
         }
     }
 
@@ -375,8 +372,7 @@ impl Actuator {
         } else {
             rate
         };
-        self.limiter
-            .slope(&self.current(values), applied, rate, None)
+        self.limiter.slope(&self.set, applied, rate, None)
     }
 }
 
@@ -402,7 +398,7 @@ pub(crate) fn step_siso(
     }
     let (dr, dy) = (values.slope(inputs.0), values.slope(inputs.1));
     let ramp = values.interpolating();
-    let limits = actuator.current(values);
+    let limits = actuator.set;
     actuator.modes.sync(controller, t, r, y, values);
     let raw = controller.unlimited(t, r, y, dr, dy, ramp);
     let (wanted, wanted_slope) = if manual {
@@ -569,13 +565,14 @@ impl Model for SisoSpecController {
     }
 
     fn tune(&mut self, _: &SisoControllerSpec, values: &Values) -> Result<(), String> {
-        self.actuator.configure(values)?;
+        let limits = self.actuator.limits(values)?;
         let mut d = self.controller.design().clone();
         d.lambda = values.real(vr::LAMBDA);
         d.q_tau = values.real(vr::Q_TAU);
         d.dob = values.boolean(vr::DOB_ENABLED);
         let switched = d.dob != self.controller.design().dob;
         self.controller.retune(d).map_err(|e| e.to_string())?;
+        self.actuator.set = limits;
         if switched {
             self.actuator.modes.structure_changed();
         }
