@@ -261,12 +261,9 @@ fn nonlinear_specs_take_a_range_on_maadc_only() {
 
 #[test]
 fn the_nonlinear_maadc_limits_are_tunable_and_a_rate_limit_needs_a_sample_period() {
-    use quell_tests::{open, vr};
+    use quell_tests::{open, stepping, vr};
     let fmu = open("CstrMaadc.fmu");
-    let inst = fmu.instantiate("tune").unwrap();
-    inst.setup_experiment(None, 0.0, None).unwrap();
-    inst.enter_initialization_mode().unwrap();
-    inst.exit_initialization_mode().unwrap();
+    let inst = stepping(&fmu, "tune");
     let (r, y, u) = (vr(&fmu, "r_y"), vr(&fmu, "y"), vr(&fmu, "u"));
     inst.set_real(&[r, y], &[0.6, 0.47]).unwrap();
     let mut t = 0.0;
@@ -297,12 +294,9 @@ fn the_nonlinear_maadc_limits_are_tunable_and_a_rate_limit_needs_a_sample_period
 
 #[test]
 fn siso_limits_tuned_while_running_act_at_once_and_a_refused_tuning_keeps_them() {
-    use quell_tests::{open, vr};
+    use quell_tests::{open, stepping, vr};
     let fmu = open("FopdtImcMdob.fmu");
-    let inst = fmu.instantiate("tune").unwrap();
-    inst.setup_experiment(None, 0.0, None).unwrap();
-    inst.enter_initialization_mode().unwrap();
-    inst.exit_initialization_mode().unwrap();
+    let inst = stepping(&fmu, "tune");
     let (r, y, u) = (vr(&fmu, "r"), vr(&fmu, "y"), vr(&fmu, "u"));
     let (u_min, u_max) = (vr(&fmu, "u_min"), vr(&fmu, "u_max"));
     inst.set_real(&[r, y], &[1.0, 0.0]).unwrap();
