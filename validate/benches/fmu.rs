@@ -7,7 +7,9 @@
 //! integrator steps per doStep (the `internal_steps` variable) and ns per internal step. Each
 //! figure is the best of 5 runs (noise only adds time). Needs the packaged FMUs (scripts/package.sh);
 //! `QUELL_BENCH_FILTER=MIMO` runs only the kinds whose label contains the text;
-//! `QUELL_BENCH_FMUS=dir` takes the FMUs from `dir`.
+//! `QUELL_BENCH_FMUS=dir` takes the FMUs from `dir`; `QUELL_BENCH_STEP_ONLY=1` times the steps
+//! alone, for an instruction count per doStep under a profiler (callgrind's inclusive
+//! fmi2DoStep over 1.1 M linear or 27 500 nonlinear steps, one kind at a time).
 
 use quell_modeldescription::{Causality, Variability};
 use quell_validate::import::{Fmu, Instance};
