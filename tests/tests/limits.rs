@@ -259,6 +259,16 @@ fn nonlinear_specs_take_a_range_on_maadc_only() {
     assert!(e.contains("maadc only"), "{e}");
 }
 
+/// Takes `n` steps of `h` from t = 0; returns the time reached.
+fn steps_from_zero(inst: &quell_validate::import::Instance, n: usize, h: f64) -> f64 {
+    let mut t = 0.0;
+    for _ in 0..n {
+        inst.do_step(t, h).unwrap();
+        t += h;
+    }
+    t
+}
+
 #[test]
 fn the_nonlinear_maadc_limits_are_tunable_and_a_rate_limit_needs_a_sample_period() {
     use quell_tests::{open, stepping, vr};
@@ -266,11 +276,7 @@ fn the_nonlinear_maadc_limits_are_tunable_and_a_rate_limit_needs_a_sample_period
     let inst = stepping(&fmu, "tune");
     let (r, y, u) = (vr(&fmu, "r_y"), vr(&fmu, "y"), vr(&fmu, "u"));
     inst.set_real(&[r, y], &[0.6, 0.47]).unwrap();
-    let mut t = 0.0;
-    for _ in 0..20 {
-        inst.do_step(t, 0.01).unwrap();
-        t += 0.01;
-    }
+    let t = steps_from_zero(&inst, 20, 0.01);
     let free = inst.get_real(&[u]).unwrap()[0];
     // A range that binds, set while running: the output is the bound at once.
     let bound = 0.5 * free;
@@ -300,11 +306,7 @@ fn siso_limits_tuned_while_running_act_at_once_and_a_refused_tuning_keeps_them()
     let (r, y, u) = (vr(&fmu, "r"), vr(&fmu, "y"), vr(&fmu, "u"));
     let (u_min, u_max) = (vr(&fmu, "u_min"), vr(&fmu, "u_max"));
     inst.set_real(&[r, y], &[1.0, 0.0]).unwrap();
-    let mut t = 0.0;
-    for _ in 0..20 {
-        inst.do_step(t, 0.01).unwrap();
-        t += 0.01;
-    }
+    let mut t = steps_from_zero(&inst, 20, 0.01);
     let free = inst.get_real(&[u]).unwrap()[0];
     assert!(free > 0.0, "{free}");
     // A range that binds, set while running: the output is the bound at once and stays.
