@@ -933,10 +933,14 @@ impl<M: Model> Instance<M> {
         if let Err(s) = self.refresh_outputs(FUNC) {
             return s;
         }
+        // The model steps from the instant its outputs were computed at: the instance's time,
+        // which a master computing its points as t0 + n·h may miss by a few ulp (within the
+        // tolerance checked above). The step ends on the master's grid, t + h.
+        let from = self.sim.time;
         let Some(model) = &mut self.sim.model else {
             return self.fail(Status::Error, format!("{FUNC}: no model (internal)"));
         };
-        match model.do_step(t, h, &self.sim.values) {
+        match model.do_step(from, h, &self.sim.values) {
             Ok(Step::Complete) => {
                 self.sim.time = t + h;
                 self.sim.values.end_ramps(h);
@@ -960,7 +964,7 @@ impl<M: Model> Instance<M> {
                 self.sim.time = at;
                 self.sim.state = StepFailed;
                 self.sim.terminated = true;
-                self.sim.values.end_ramps(at - t);
+                self.sim.values.end_ramps(at - from);
                 self.invalidate();
                 self.fail(
                     Status::Discard,

@@ -444,8 +444,10 @@ pub trait Model: Sized + Clone + Send + 'static {
     /// given the inputs and their slopes. The default is zero (piecewise-constant outputs).
     fn calculate_output_rates(&mut self, _t: f64, _values: &mut Values) {}
 
-    /// Advances from `t` to `t + h` with the inputs held (or ramping at their slopes). An
-    /// error is a numerical failure.
+    /// Advances from `t` to `t + h` with the inputs held (or ramping at their slopes). `t` is
+    /// the instance's time, the one the outputs were last computed at: the master's
+    /// communication point to within the runtime's tolerance, bit for bit the time of
+    /// [`Model::calculate_outputs`]. An error is a numerical failure.
     fn do_step(&mut self, t: f64, h: f64, values: &Values) -> Result<Step, String>;
 
     /// Applies changed tunable parameters while stepping; an error rejects the change.
