@@ -3,7 +3,7 @@
 //! [`CsvWriter`] streams rows to a temporary file next to the target and renames it into place
 //! only when the run completes, so a file at the target name is always complete; a run that
 //! fails keeps what it wrote as `<name>.partial.csv`. Numbers are written in shortest
-//! round-trip form (ryu), so they read back exactly. A write error (disk full) or the
+//! round-trip form (zmij), so they read back exactly. A write error (disk full) or the
 //! process's file-size limit (`ulimit -f`) ends the run with a message naming the file
 //! instead of a signal.
 
@@ -108,7 +108,7 @@ impl Drop for CsvWriter {
 
 fn push_number(line: &mut String, x: f64) {
     if x.is_finite() {
-        let mut buf = ryu::Buffer::new();
+        let mut buf = zmij::Buffer::new();
         let text = buf.format_finite(x);
         line.push_str(text);
     } else if x.is_nan() {

@@ -134,7 +134,7 @@ fn esc(text: &str) -> String {
 }
 
 fn number(x: f64) -> String {
-    ryu::Buffer::new().format(x).to_string()
+    zmij::Buffer::new().format(x).to_string()
 }
 
 impl ParameterValue {

@@ -1,5 +1,5 @@
 //! Sample rows and their CSV form: the shard files the workers write and the merged
-//! `samples.csv`. Numbers are written shortest-round-trip (ryu), so a row read back is the
+//! `samples.csv`. Numbers are written shortest-round-trip (zmij), so a row read back is the
 //! row written, bit for bit.
 
 use std::fmt::Write as _;
@@ -30,7 +30,7 @@ impl Row {
 
 /// Writes `x` shortest-round-trip.
 pub fn number(out: &mut String, x: f64) {
-    let mut buffer = ryu::Buffer::new();
+    let mut buffer = zmij::Buffer::new();
     out.push_str(if x.is_finite() {
         buffer.format_finite(x)
     } else if x.is_nan() {
