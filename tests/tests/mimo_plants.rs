@@ -251,7 +251,8 @@ fn four_tank_rmse_is_smaller_for_the_direct_method_at_every_frequency() {
         sweep.omegas = vec![0.1, 10.0, 100.0];
         let r = s.run_sweep(&sweep, &fmus).unwrap();
         let (direct, qibing) = (&r.series[0].2, &r.series[1].2);
-        for ((w, a), (_, b)) in direct.iter().zip(qibing) {
+        for (p, q) in direct.iter().zip(qibing) {
+            let (w, a, b) = (p.omega, p.value, q.value);
             println!("{}: ω = {w}: direct {a}, Qibing {b}", sweep.name);
             assert!(
                 a < b,

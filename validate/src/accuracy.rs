@@ -49,6 +49,13 @@ pub fn order(coupling: Coupling) -> i32 {
     }
 }
 
+/// The estimated error of a metric at step h from its value at h/2, for a coupling of order
+/// `p`: |m(h) − m(h/2)|·2^p/(2^p − 1).
+pub fn step_error(at_h: f64, half: f64, p: i32) -> f64 {
+    let gain = 2f64.powi(p);
+    (at_h - half).abs() * gain / (gain - 1.0)
+}
+
 fn value(m: &CaseMetrics, metric: &str, kind: &str) -> Option<f64> {
     m.get(metric).and_then(|x| x.get(kind))
 }
@@ -121,7 +128,7 @@ pub fn rows(scenario: &Scenario, cases: &[CaseAccuracy]) -> Vec<Row> {
                     step: c.step,
                     at_h,
                     half,
-                    step_error: half.map(|h2| (at_h - h2).abs() * gain / (gain - 1.0)),
+                    step_error: half.map(|h2| step_error(at_h, h2, p)),
                     richardson: half.map(|h2| h2 + (h2 - at_h) / (gain - 1.0)),
                     reference,
                     relative: reference

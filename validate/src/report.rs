@@ -238,7 +238,10 @@ pub fn plot_sweep(path: &Path, result: &crate::scenario::SweepResult) -> Result<
             label: label.clone(),
             trace: crate::master::Trace {
                 columns: vec!["time".into(), "value".into()],
-                rows: values.iter().map(|(w, v)| vec![w.log10(), *v]).collect(),
+                rows: values
+                    .iter()
+                    .map(|p| vec![p.omega.log10(), p.value])
+                    .collect(),
             },
             metrics: Default::default(),
             thesis: Default::default(),
@@ -255,28 +258,47 @@ pub fn plot_sweep(path: &Path, result: &crate::scenario::SweepResult) -> Result<
     )
 }
 
-/// The Markdown table of a sweep.
+/// The Markdown table of a sweep: per case the value, the step it is at and its relative
+/// step error, † where that exceeds the accuracy target.
 pub fn sweep_table(result: &crate::scenario::SweepResult) -> String {
     let mut s = format!(
         "Sweep `{}`: {} with a sine of amplitude {} on `{}`.\n\n| ω [rad/s] |",
         result.sweep.name, result.sweep.metric, result.sweep.amplitude, result.sweep.signal
     );
     for (_, label, _) in &result.series {
-        s.push_str(&format!(" {label} |"));
+        s.push_str(&format!(" {label} | h [s] | step error [%] |"));
     }
     s.push_str("\n|---|");
     for _ in &result.series {
-        s.push_str("---|");
+        s.push_str("---|---|---|");
     }
     s.push('\n');
+    let mut measured = false;
+    let mut over = false;
     for (k, w) in result.sweep.omegas.iter().enumerate() {
         s.push_str(&format!("| {w} |"));
-        for (_, _, values) in &result.series {
-            s.push_str(&format!(" {:.6} |", values[k].1));
+        for (_, _, points) in &result.series {
+            let p = &points[k];
+            let error = if p.step_error.is_nan() {
+                "–".to_string()
+            } else {
+                measured = true;
+                over |= !p.within_target();
+                let mark = if p.within_target() { "" } else { " †" };
+                format!("{:.1e}{mark}", 100.0 * p.step_error / p.value.abs())
+            };
+            s.push_str(&format!(" {:.6} | {} | {error} |", p.value, p.step));
         }
         s.push('\n');
     }
     s.push('\n');
+    if measured {
+        s.push_str("Each value is at the step h chosen for its frequency: twice the scenario's step, halved until ω·h < π/2 and then while its step error exceeds 0.1 % of the value. The step error is estimated as in the accuracy tables, |m(h) − m(h/2)|·2^p/(2^p − 1), p the coupling's order.");
+        if over {
+            s.push_str(" † marks a step error still above 0.1 % at the sweep's finest step.");
+        }
+        s.push_str("\n\n");
+    }
     s
 }
 

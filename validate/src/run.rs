@@ -207,8 +207,10 @@ impl Task {
 
 /// What a task produced.
 enum Produced {
-    /// A case run (sweep points included).
+    /// A case run.
     Run(CaseResult),
+    /// A sweep point.
+    Point(crate::scenario::SweepPoint),
     /// The metrics of a refined run.
     Metrics(crate::accuracy::CaseMetrics),
     /// A reference, or why there is none.
@@ -376,18 +378,14 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
                 sweep, case, omega, ..
             } => {
                 let w = &s.sweeps[*sweep];
-                let omega = w.omegas[*omega];
-                let case = s.sweep_case(w, &w.cases[*case], omega);
-                s.run_case(
-                    &case,
+                s.sweep_point(
+                    w,
+                    &w.cases[*case],
+                    w.omegas[*omega],
                     &fmus[si],
-                    &RunOptions {
-                        step: Some(s.sweep_step(w, omega)),
-                        metrics_only: true,
-                        ..RunOptions::default()
-                    },
+                    config.accuracy,
                 )
-                .map(Produced::Run)
+                .map(Produced::Point)
             }
         };
         *seconds[si].lock().expect("not poisoned") += started.elapsed().as_secs_f64();
@@ -413,8 +411,10 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
             Task::Refined { case, divisor, .. } => f64::from(*divisor) * steps(*case),
             Task::Reference { case, .. } => REFERENCE_COST * steps(*case),
             Task::Sweep { sweep, omega, .. } => {
+                // With the accuracy runs, the point's run at half its step too.
                 let w = &s.sweeps[*sweep];
-                (s.stop - s.start) / s.sweep_step(w, w.omegas[*omega])
+                let runs = if config.accuracy { 3.0 } else { 1.0 };
+                runs * (s.stop - s.start) / s.sweep_step(w, w.omegas[*omega])
             }
         }
     };
@@ -515,9 +515,11 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
             let mut series = Vec::new();
             for name in &w.cases {
                 let mut values = Vec::new();
-                for omega in &w.omegas {
-                    let r = run(results.next().expect("one result per task")?);
-                    values.push((*omega, s.sweep_value(w, &r)));
+                for _ in &w.omegas {
+                    match results.next().expect("one result per task")? {
+                        Produced::Point(p) => values.push(p),
+                        _ => unreachable!("tasks and results are in the same order"),
+                    }
                 }
                 let label = s.case(name).expect("checked").label.clone();
                 series.push((name.clone(), label, values));

@@ -77,7 +77,8 @@ pub struct Sweep {
     pub omegas: Vec<f64>,
     /// "metric.kind" reported, e.g. "y1.rmse".
     pub metric: String,
-    /// Communication step for the sweep (default: the scenario's); must resolve the fastest sine.
+    /// The finest communication step the sweep may choose (default: no bound); each
+    /// frequency's step must resolve its sine ([`Scenario::sweep_step`]).
     #[serde(default)]
     pub step: Option<f64>,
 }
@@ -251,8 +252,38 @@ pub struct CaseSetup {
     pub connections: Vec<[String; 2]>,
 }
 
-/// One case's sweep: (case name, label, (ω, metric value) pairs).
-pub type SweepSeries = (String, String, Vec<(f64, f64)>);
+/// The swept metric at one frequency, at the step chosen for that frequency, with its step
+/// error.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweepPoint {
+    /// Angular frequency in rad/s.
+    pub omega: f64,
+    /// The communication step `value` is at.
+    pub step: f64,
+    /// The metric at `step`.
+    pub value: f64,
+    /// Its estimated step error from the run at `step`/2, as the accuracy tables give it
+    /// ([`crate::accuracy::step_error`]); NaN when the accuracy runs are off.
+    pub step_error: f64,
+}
+
+impl SweepPoint {
+    /// Whether the step error is within the accuracy target, 0.1 % of the value (true when
+    /// it was not measured or the value is not a number: nothing to refine on).
+    pub fn within_target(&self) -> bool {
+        let bound = crate::accuracy::TARGET * self.value.abs();
+        !matches!(
+            self.step_error.partial_cmp(&bound),
+            Some(std::cmp::Ordering::Greater)
+        )
+    }
+}
+
+/// Most halvings of a sweep point's step while its step error exceeds the target.
+pub const MAX_SWEEP_REFINEMENTS: usize = 6;
+
+/// One case's sweep: (case name, label, one point per frequency).
+pub type SweepSeries = (String, String, Vec<SweepPoint>);
 
 /// The result of a sweep: one series per case.
 #[derive(Debug, Clone)]
@@ -950,16 +981,86 @@ impl Scenario {
             .collect()
     }
 
-    /// The communication step of a sweep at frequency `omega`: the scenario's step halved
-    /// until ω·h ≤ 0.1 (ten points per radian, so that with ramp coupling the step error of
-    /// the RMSE stays near 0.1 %), but not below the sweep's `step` if it gives one.
+    /// The first step a sweep tries at frequency `omega`: twice the scenario's step (when
+    /// the horizon is a whole number of those), halved until the sine is resolved, ω·h < π/2
+    /// (more than four samples a period), but not below the sweep's `step` if it gives one.
+    /// [`Scenario::sweep_point`] then halves it while the measured step error exceeds the
+    /// accuracy target.
     pub fn sweep_step(&self, sweep: &Sweep, omega: f64) -> f64 {
         let floor = sweep.step.unwrap_or(0.0);
-        let mut h = self.step;
-        while omega * h > 0.1 && h / 2.0 >= floor && h / 2.0 > 0.0 {
+        let doubled = (self.stop - self.start) / (2.0 * self.step);
+        let mut h = if (doubled - doubled.round()).abs() <= 1e-9 * doubled.max(1.0) {
+            2.0 * self.step
+        } else {
+            self.step
+        };
+        while omega * h >= 0.5 * std::f64::consts::PI && h / 2.0 >= floor && h / 2.0 > 0.0 {
             h /= 2.0;
         }
         h
+    }
+
+    /// The swept metric of case `name` at `omega`, at a step chosen for that frequency: from
+    /// [`Scenario::sweep_step`], halved while a run at half the step differs by more than
+    /// the accuracy target (0.1 %), at most [`MAX_SWEEP_REFINEMENTS`] times and not below the
+    /// sweep's `step`. A start above the scenario's step that the loop cannot run at (an FMU
+    /// error) is halved too; at or below the scenario's step an error is the case's. Without
+    /// `refine` (accuracy runs off) the first step's value alone.
+    pub fn sweep_point(
+        &self,
+        sweep: &Sweep,
+        name: &str,
+        omega: f64,
+        fmus: &BTreeMap<String, Fmu>,
+        refine: bool,
+    ) -> Result<SweepPoint, ScenarioError> {
+        let case = self.sweep_case(sweep, name, omega);
+        let run = |h: f64| {
+            let options = RunOptions {
+                step: Some(h),
+                metrics_only: true,
+                ..RunOptions::default()
+            };
+            self.run_case(&case, fmus, &options)
+                .map(|r| self.sweep_value(sweep, &r))
+        };
+        let mut h = self.sweep_step(sweep, omega);
+        let mut value = loop {
+            match run(h) {
+                Ok(v) => break v,
+                Err(ScenarioError::Run(_, _, e))
+                    if h > self.step && matches!(*e, MasterError::Call { .. }) =>
+                {
+                    h /= 2.0
+                }
+                Err(e) => return Err(e),
+            }
+        };
+        let floor = sweep.step.unwrap_or(0.0);
+        let mut point = SweepPoint {
+            omega,
+            step: h,
+            value,
+            step_error: f64::NAN,
+        };
+        if !refine {
+            return Ok(point);
+        }
+        let p = crate::accuracy::order(self.coupling);
+        for _ in 0..=MAX_SWEEP_REFINEMENTS {
+            let half = run(h / 2.0)?;
+            point = SweepPoint {
+                omega,
+                step: h,
+                value,
+                step_error: crate::accuracy::step_error(value, half, p),
+            };
+            if point.within_target() || h / 2.0 < floor {
+                break;
+            }
+            (h, value) = (h / 2.0, half);
+        }
+        Ok(point)
     }
 
     /// The case `name` of `sweep` with its sine at `omega` added on the sweep's input.
@@ -1008,13 +1109,7 @@ impl Scenario {
         for name in &sweep.cases {
             let mut values = Vec::new();
             for omega in &sweep.omegas {
-                let case = self.sweep_case(sweep, name, *omega);
-                let options = RunOptions {
-                    step: Some(self.sweep_step(sweep, *omega)),
-                    ..RunOptions::default()
-                };
-                let r = self.run_case(&case, fmus, &options)?;
-                values.push((*omega, self.sweep_value(sweep, &r)));
+                values.push(self.sweep_point(sweep, name, *omega, fmus, true)?);
             }
             let label = self.case(name).expect("checked").label.clone();
             series.push((name.clone(), label, values));

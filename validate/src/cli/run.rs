@@ -34,8 +34,8 @@ pub struct Args {
     /// Empty a non-empty output folder that no earlier run wrote.
     #[arg(long)]
     force: bool,
-    /// Skip the accuracy tables (half- and quarter-step reruns and the continuous-time
-    /// references of the cases claims are checked on).
+    /// Skip the accuracy tables (half- and quarter-step reruns, the continuous-time
+    /// references of the cases claims are checked on, and the sweeps' step checks).
     #[arg(long)]
     no_accuracy: bool,
     /// Also write the verdict of every claim and assertion as a JUnit XML report.

@@ -1,0 +1,76 @@
+//! Frequency sweeps choose each frequency's communication step from its measured step error:
+//! the value reported is the run at the chosen step, its step error the accuracy tables'
+//! estimate from the run at half that step, and a step whose error exceeds 0.1 % is halved.
+
+use quell_tests::{fmu_dir, root};
+use quell_validate::accuracy::{order, step_error, TARGET};
+use quell_validate::scenario::{RunOptions, Scenario};
+
+#[test]
+fn a_sweep_point_halves_its_step_until_its_step_error_is_within_the_target() {
+    // §9.4's MAADC sweep at ω = 20 rad/s on a 10 s horizon from a scenario step of 8 ms. The
+    // first try, 16 ms, is one the loop cannot run at (the plant state leaves the model's
+    // domain); at 8 ms the step error exceeds 0.1 %; at 4 ms it is within.
+    let mut s = Scenario::load(&root().join("validate/scenarios/cstr_9_4.toml")).unwrap();
+    (s.step, s.stop) = (0.008, 10.0);
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let w = s.sweeps[0].clone();
+    let (name, omega) = (w.cases[0].clone(), 20.0);
+    assert_eq!(s.sweep_step(&w, omega), 0.016);
+    let case = s.sweep_case(&w, &name, omega);
+    let at = |h: f64| {
+        let options = RunOptions {
+            step: Some(h),
+            metrics_only: true,
+            ..RunOptions::default()
+        };
+        s.run_case(&case, &fmus, &options)
+            .map(|r| s.sweep_value(&w, &r))
+    };
+    assert!(at(0.016).is_err(), "the loop runs at 16 ms");
+    let p = order(s.coupling);
+    let coarse = step_error(at(0.008).unwrap(), at(0.004).unwrap(), p);
+    assert!(
+        coarse > TARGET * at(0.008).unwrap().abs(),
+        "the step error at 8 ms, {coarse}, is within the target"
+    );
+
+    let point = s.sweep_point(&w, &name, omega, &fmus, true).unwrap();
+    assert_eq!(point.step, 0.004);
+    assert_eq!(point.value.to_bits(), at(0.004).unwrap().to_bits());
+    let expected = step_error(at(0.004).unwrap(), at(0.002).unwrap(), p);
+    assert_eq!(point.step_error.to_bits(), expected.to_bits());
+    assert!(point.within_target(), "{point:?}");
+
+    // Without the accuracy runs: the first step the loop runs at, no step error.
+    let quick = s.sweep_point(&w, &name, omega, &fmus, false).unwrap();
+    assert_eq!(quick.step, 0.008);
+    assert_eq!(quick.value.to_bits(), at(0.008).unwrap().to_bits());
+    assert!(quick.step_error.is_nan());
+}
+
+#[test]
+fn every_sweep_step_resolves_its_sine_and_meets_the_target_in_the_four_tank_sweeps() {
+    // Figs. 5.5.3-5.5.4 on a 300 s horizon at three of the thesis's frequencies: the steps
+    // are coarser at low frequencies than at high ones, and each is under π/2 per radian.
+    let mut s = Scenario::load(&root().join("validate/scenarios/four_tank_5_5_1.toml")).unwrap();
+    s.stop = 300.0;
+    let fmus = s.import(&fmu_dir()).unwrap();
+    for mut sweep in s.sweeps.clone() {
+        sweep.omegas = vec![0.1, 10.0, 100.0];
+        let r = s.run_sweep(&sweep, &fmus).unwrap();
+        for (name, _, points) in &r.series {
+            for p in points {
+                assert!(
+                    p.omega * p.step < 0.5 * std::f64::consts::PI,
+                    "{name}: {p:?}"
+                );
+                assert!(
+                    p.within_target() && p.step_error.is_finite(),
+                    "{name}: {p:?}"
+                );
+            }
+            assert!(points[0].step > points[1].step && points[1].step > points[2].step);
+        }
+    }
+}
