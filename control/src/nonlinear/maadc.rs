@@ -122,9 +122,11 @@ struct Fields {
 impl Fields {
     /// ż = f + g·u into `out` (as [`ControlAffine::derivative`] computes it).
     fn derivative(&self, u: f64, out: &mut [f64]) {
-        for (k, d) in out.iter_mut().enumerate() {
-            *d = self.f[k];
-            *d += self.g[k] * u;
+        let n = out.len();
+        let (f, g) = (&self.f[..n], &self.g[..n]);
+        for ((d, fk), gk) in out.iter_mut().zip(f).zip(g) {
+            *d = *fk;
+            *d += gk * u;
         }
     }
 }
@@ -202,6 +204,10 @@ pub struct Stats {
 /// s^r/(T s + 1)^r applied through a chain w_1 … w_r of lags with input w_0.
 pub(crate) fn derivative_of_chain(input: f64, chain: &[f64], t: f64) -> f64 {
     // Σ_k (−1)^k C(r, k) w_k / T^r, the binomial coefficients built up term by term.
+    if let [w] = chain {
+        // r = 1, the loop's operations without the unit factors: the same value.
+        return (input - w) / t;
+    }
     let r = chain.len();
     let (mut sum, mut coefficient, mut scale) = (input, 1.0, 1.0);
     for (k, w) in chain.iter().enumerate() {
