@@ -387,13 +387,11 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     /// [`Self::inverse`] at z with f(z), g(z) already evaluated (`fields`): for relative
     /// degree 1 the Lie derivatives are taken along them (the same values, one evaluation of
     /// the model's vector fields instead of two).
+    #[inline]
     fn inverse_at(&self, z: &[f64], fields: &Fields, target: f64) -> f64 {
+        let (f, g) = (fields.f.as_slice(), fields.g.as_slice());
         let along = |v: &[f64]| self.output_state.and_then(|o| along_output_state(o, v));
-        if let (1, Some(lf), Some(lg)) = (
-            self.design.relative_degree,
-            along(&fields.f),
-            along(&fields.g),
-        ) {
+        if let (1, Some(lf), Some(lg)) = (self.design.relative_degree, along(f), along(g)) {
             // L_f h and L_g h of a state output, as `lie_along` takes them.
             (target - lf) / lg
         } else if self.design.relative_degree == 1 {
