@@ -988,12 +988,11 @@ impl Scenario {
     /// accuracy target.
     pub fn sweep_step(&self, sweep: &Sweep, omega: f64) -> f64 {
         let floor = sweep.step.unwrap_or(0.0);
-        let doubled = (self.stop - self.start) / (2.0 * self.step);
-        let mut h = if (doubled - doubled.round()).abs() <= 1e-9 * doubled.max(1.0) {
-            2.0 * self.step
-        } else {
-            self.step
-        };
+        let doubled = 2.0 * self.step;
+        let whole = Experiment::new(self.start, self.stop, doubled)
+            .steps()
+            .is_ok();
+        let mut h = if whole { doubled } else { self.step };
         while omega * h >= 0.5 * std::f64::consts::PI && h / 2.0 >= floor && h / 2.0 > 0.0 {
             h /= 2.0;
         }
