@@ -232,15 +232,13 @@ impl Model for FopdtImcMdob {
     }
 
     fn tune(&mut self, _: &(), values: &Values) -> Result<(), String> {
-        let limits = self.actuator.limits(values)?;
-        let design = design(values);
-        let switched = design.dob != self.controller.design().dob;
-        self.controller.retune(design).map_err(|e| e.to_string())?;
-        self.actuator.set = limits;
-        if switched {
-            self.actuator.modes.structure_changed();
-        }
-        Ok(())
+        let controller = &mut self.controller;
+        self.actuator.tune(values, || {
+            let design = design(values);
+            let switched = design.dob != controller.design().dob;
+            controller.retune(design).map_err(|e| e.to_string())?;
+            Ok(switched)
+        })
     }
 
     fn save_state(&self, out: &mut Vec<f64>) {

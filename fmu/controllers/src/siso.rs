@@ -347,6 +347,23 @@ impl Actuator {
         }
     }
 
+    /// A tuning: the limits the parameters set are checked, `retune` applies the design
+    /// (returning whether the DOB was switched on or off), and the limits are committed only
+    /// when it succeeds, so a refused tuning leaves the running limits in force.
+    pub fn tune(
+        &mut self,
+        values: &Values,
+        retune: impl FnOnce() -> Result<bool, String>,
+    ) -> Result<(), String> {
+        let limits = self.limits(values)?;
+        let switched = retune()?;
+        self.set = limits;
+        if switched {
+            self.modes.structure_changed();
+        }
+        Ok(())
+    }
+
     /// The limits the parameters set, or why they are unusable.
     pub fn limits(&self, values: &Values) -> Result<Limits, String> {
         let (lo, hi, rate, _) = self.refs;
@@ -565,18 +582,16 @@ impl Model for SisoSpecController {
     }
 
     fn tune(&mut self, _: &SisoControllerSpec, values: &Values) -> Result<(), String> {
-        let limits = self.actuator.limits(values)?;
-        let mut d = self.controller.design().clone();
-        d.lambda = values.real(vr::LAMBDA);
-        d.q_tau = values.real(vr::Q_TAU);
-        d.dob = values.boolean(vr::DOB_ENABLED);
-        let switched = d.dob != self.controller.design().dob;
-        self.controller.retune(d).map_err(|e| e.to_string())?;
-        self.actuator.set = limits;
-        if switched {
-            self.actuator.modes.structure_changed();
-        }
-        Ok(())
+        let controller = &mut self.controller;
+        self.actuator.tune(values, || {
+            let mut d = controller.design().clone();
+            d.lambda = values.real(vr::LAMBDA);
+            d.q_tau = values.real(vr::Q_TAU);
+            d.dob = values.boolean(vr::DOB_ENABLED);
+            let switched = d.dob != controller.design().dob;
+            controller.retune(d).map_err(|e| e.to_string())?;
+            Ok(switched)
+        })
     }
 
     fn save_state(&self, out: &mut Vec<f64>) {
