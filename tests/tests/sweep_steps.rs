@@ -1,16 +1,18 @@
 //! Frequency sweeps choose each frequency's communication step from its measured step error:
-//! the value reported is the run at the chosen step, its step error the accuracy tables'
-//! estimate from the run at half that step, and a step whose error exceeds 0.1 % is halved.
+//! the value reported is the run at the chosen step h, its step error estimated from a run at
+//! 2h (half the cost of one at h/2) when the loop runs there and 2h resolves the sine, from a
+//! run at h/2 otherwise, and a step whose error exceeds 0.1 % is halved.
 
 use quell_tests::{fmu_dir, root};
-use quell_validate::accuracy::{order, step_error, TARGET};
+use quell_validate::accuracy::{order, step_error, step_error_from_coarser, TARGET};
 use quell_validate::scenario::{RunOptions, Scenario};
 
 #[test]
 fn a_sweep_point_halves_its_step_until_its_step_error_is_within_the_target() {
     // §9.4's MAADC sweep at ω = 20 rad/s on a 10 s horizon from a scenario step of 8 ms. The
     // first try, 16 ms, is one the loop cannot run at (the plant state leaves the model's
-    // domain); at 8 ms the step error exceeds 0.1 %; at 4 ms it is within.
+    // domain), so 8 ms is checked against 4 ms; its step error exceeds 0.1 %; at 4 ms,
+    // checked against the 8 ms run, it is within.
     let mut s = Scenario::load(&root().join("validate/scenarios/cstr_9_4.toml")).unwrap();
     (s.step, s.stop) = (0.008, 10.0);
     let fmus = s.import(&fmu_dir()).unwrap();
@@ -38,7 +40,7 @@ fn a_sweep_point_halves_its_step_until_its_step_error_is_within_the_target() {
     let point = s.sweep_point(&w, &name, omega, &fmus, true).unwrap();
     assert_eq!(point.step, 0.004);
     assert_eq!(point.value.to_bits(), at(0.004).unwrap().to_bits());
-    let expected = step_error(at(0.004).unwrap(), at(0.002).unwrap(), p);
+    let expected = step_error_from_coarser(at(0.008).unwrap(), at(0.004).unwrap(), p);
     assert_eq!(point.step_error.to_bits(), expected.to_bits());
     assert!(point.within_target(), "{point:?}");
 
@@ -73,4 +75,40 @@ fn every_sweep_step_resolves_its_sine_and_meets_the_target_in_the_four_tank_swee
             assert!(points[0].step > points[1].step && points[1].step > points[2].step);
         }
     }
+}
+
+#[test]
+fn a_sweep_point_takes_its_step_error_from_the_run_at_twice_its_step() {
+    // Fig. 5.5.3 at ω = 100 rad/s on a 300 s horizon: the step is 1/64 s (ω·h < π/2), and
+    // 1/32 s still resolves the sine (ω·2h < π), so the check run is at 1/32 s.
+    let mut s = Scenario::load(&root().join("validate/scenarios/four_tank_5_5_1.toml")).unwrap();
+    s.stop = 300.0;
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let w = s.sweeps[0].clone();
+    let (name, omega) = (w.cases[0].clone(), 100.0);
+    let case = s.sweep_case(&w, &name, omega);
+    let at = |h: f64| {
+        let options = RunOptions {
+            step: Some(h),
+            metrics_only: true,
+            ..RunOptions::default()
+        };
+        s.run_case(&case, &fmus, &options)
+            .map(|r| s.sweep_value(&w, &r))
+            .unwrap()
+    };
+    let point = s.sweep_point(&w, &name, omega, &fmus, true).unwrap();
+    assert_eq!(point.step, 1.0 / 64.0);
+    assert_eq!(point.value.to_bits(), at(1.0 / 64.0).to_bits());
+    let p = order(s.coupling);
+    let expected = step_error_from_coarser(at(1.0 / 32.0), at(1.0 / 64.0), p);
+    assert_eq!(point.step_error.to_bits(), expected.to_bits());
+    // The estimate from the finer pair agrees with it to within a factor of two (both
+    // estimate the same error; the difference is the pair's distance from the limit).
+    let finer = step_error(at(1.0 / 64.0), at(1.0 / 128.0), p);
+    assert!(
+        expected < 2.0 * finer && finer < 2.0 * expected,
+        "from 2h: {expected}, from h/2: {finer}"
+    );
+    assert!(point.within_target(), "{point:?}");
 }

@@ -56,6 +56,13 @@ pub fn step_error(at_h: f64, half: f64, p: i32) -> f64 {
     (at_h - half).abs() * gain / (gain - 1.0)
 }
 
+/// The estimated error of a metric at step h from its value at 2h, for a coupling of order
+/// `p`: |m(2h) − m(h)|/(2^p − 1) (with m(h) = m* + C·h^p, the difference is C·h^p·(2^p − 1)).
+/// A check run at 2h costs half the run at h, one at h/2 twice as much.
+pub fn step_error_from_coarser(coarser: f64, at_h: f64, p: i32) -> f64 {
+    (coarser - at_h).abs() / (2f64.powi(p) - 1.0)
+}
+
 fn value(m: &CaseMetrics, metric: &str, kind: &str) -> Option<f64> {
     m.get(metric).and_then(|x| x.get(kind))
 }

@@ -411,9 +411,9 @@ pub fn run_all(config: &RunConfig, progress: &dyn Progress) -> Result<Summary, R
             Task::Refined { case, divisor, .. } => f64::from(*divisor) * steps(*case),
             Task::Reference { case, .. } => REFERENCE_COST * steps(*case),
             Task::Sweep { sweep, omega, .. } => {
-                // With the accuracy runs, the point's run at half its step too.
+                // With the accuracy runs, the point's check run at twice its step too.
                 let w = &s.sweeps[*sweep];
-                let runs = if config.accuracy { 3.0 } else { 1.0 };
+                let runs = if config.accuracy { 1.5 } else { 1.0 };
                 runs * (s.stop - s.start) / s.sweep_step(w, w.omegas[*omega])
             }
         }

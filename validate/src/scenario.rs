@@ -262,8 +262,10 @@ pub struct SweepPoint {
     pub step: f64,
     /// The metric at `step`.
     pub value: f64,
-    /// Its estimated step error from the run at `step`/2, as the accuracy tables give it
-    /// ([`crate::accuracy::step_error`]); NaN when the accuracy runs are off.
+    /// Its estimated step error: from the run at 2·`step`
+    /// ([`crate::accuracy::step_error_from_coarser`]), or from the run at `step`/2 as the
+    /// accuracy tables give it ([`crate::accuracy::step_error`]) when the loop cannot run at
+    /// 2·`step` or that step does not resolve the sine; NaN when the accuracy runs are off.
     pub step_error: f64,
 }
 
@@ -1000,11 +1002,14 @@ impl Scenario {
     }
 
     /// The swept metric of case `name` at `omega`, at a step chosen for that frequency: from
-    /// [`Scenario::sweep_step`], halved while a run at half the step differs by more than
-    /// the accuracy target (0.1 %), at most [`MAX_SWEEP_REFINEMENTS`] times and not below the
-    /// sweep's `step`. A start above the scenario's step that the loop cannot run at (an FMU
-    /// error) is halved too; at or below the scenario's step an error is the case's. Without
-    /// `refine` (accuracy runs off) the first step's value alone.
+    /// [`Scenario::sweep_step`], halved while its step error exceeds the accuracy target
+    /// (0.1 %), at most [`MAX_SWEEP_REFINEMENTS`] times and not below the sweep's `step`. The
+    /// step error of the value at h comes from a run at 2h when 2h is a whole number of steps
+    /// that still resolves the sine (ω·2h < π) and the loop runs at it, otherwise from a run
+    /// at h/2; each halving then compares with the run before it, so a refinement costs one
+    /// run at the new step. A start above the scenario's step that the loop cannot run at
+    /// (an FMU error) is halved too; at or below the scenario's step an error is the case's.
+    /// Without `refine` (accuracy runs off) the first step's value alone.
     pub fn sweep_point(
         &self,
         sweep: &Sweep,
@@ -1023,19 +1028,16 @@ impl Scenario {
             self.run_case(&case, fmus, &options)
                 .map(|r| self.sweep_value(sweep, &r))
         };
+        // An FMU error at `h` (above the scenario's step, or at a check run) is not the case's.
+        let cannot_run = |e: &ScenarioError| matches!(e, ScenarioError::Run(_, _, e) if matches!(**e, MasterError::Call { .. }));
         let mut h = self.sweep_step(sweep, omega);
         let mut value = loop {
             match run(h) {
                 Ok(v) => break v,
-                Err(ScenarioError::Run(_, _, e))
-                    if h > self.step && matches!(*e, MasterError::Call { .. }) =>
-                {
-                    h /= 2.0
-                }
+                Err(e) if h > self.step && cannot_run(&e) => h /= 2.0,
                 Err(e) => return Err(e),
             }
         };
-        let floor = sweep.step.unwrap_or(0.0);
         let mut point = SweepPoint {
             omega,
             step: h,
@@ -1045,19 +1047,44 @@ impl Scenario {
         if !refine {
             return Ok(point);
         }
+        let floor = sweep.step.unwrap_or(0.0);
         let p = crate::accuracy::order(self.coupling);
-        for _ in 0..=MAX_SWEEP_REFINEMENTS {
-            let half = run(h / 2.0)?;
+        let doubled = 2.0 * h;
+        let mut coarser = if omega * doubled < std::f64::consts::PI
+            && Experiment::new(self.start, self.stop, doubled)
+                .steps()
+                .is_ok()
+        {
+            match run(doubled) {
+                Ok(v) => Some(v),
+                Err(e) if cannot_run(&e) => None,
+                Err(e) => return Err(e),
+            }
+        } else {
+            None
+        };
+        for refinement in 0..=MAX_SWEEP_REFINEMENTS {
+            let (step_error, finer) = match coarser {
+                Some(c) => (crate::accuracy::step_error_from_coarser(c, value, p), None),
+                None => {
+                    let half = run(h / 2.0)?;
+                    (crate::accuracy::step_error(value, half, p), Some(half))
+                }
+            };
             point = SweepPoint {
                 omega,
                 step: h,
                 value,
-                step_error: crate::accuracy::step_error(value, half, p),
+                step_error,
             };
-            if point.within_target() || h / 2.0 < floor {
+            if point.within_target() || h / 2.0 < floor || refinement == MAX_SWEEP_REFINEMENTS {
                 break;
             }
-            (h, value) = (h / 2.0, half);
+            let next = match finer {
+                Some(v) => v,
+                None => run(h / 2.0)?,
+            };
+            (coarser, h, value) = (Some(value), h / 2.0, next);
         }
         Ok(point)
     }
