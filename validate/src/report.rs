@@ -285,7 +285,12 @@ pub fn sweep_table(result: &crate::scenario::SweepResult) -> String {
                 measured = true;
                 over |= !p.within_target();
                 let mark = if p.within_target() { "" } else { " †" };
-                format!("{:.1e}{mark}", 100.0 * p.step_error / p.value.abs())
+                if p.value == 0.0 {
+                    // No relative error of a vanishing value: the absolute one.
+                    format!("{:.1e} (absolute){mark}", p.step_error)
+                } else {
+                    format!("{:.1e}{mark}", 100.0 * p.step_error / p.value.abs())
+                }
             };
             s.push_str(&format!(" {:.6} | {} | {error} |", p.value, p.step));
         }
@@ -293,7 +298,7 @@ pub fn sweep_table(result: &crate::scenario::SweepResult) -> String {
     }
     s.push('\n');
     if measured {
-        s.push_str("Each value is at the step h chosen for its frequency: twice the scenario's step, halved until ω·h < π/2 and then while its step error exceeds 0.1 % of the value. The step error is estimated as in the accuracy tables, |m(h) − m(h/2)|·2^p/(2^p − 1), p the coupling's order.");
+        s.push_str("Each value is at the step h chosen for its frequency: twice the scenario's step, halved until ω·h < π/2 and then while its step error exceeds 0.1 % of the value. The step error is estimated from a run at 2h, |m(2h) − m(h)|/(2^p − 1), p the coupling's order, when 2h still resolves the sine (ω·2h < π) and the loop runs at it; otherwise from a run at h/2 as in the accuracy tables, |m(h) − m(h/2)|·2^p/(2^p − 1).");
         if over {
             s.push_str(" † marks a step error still above 0.1 % at the sweep's finest step.");
         }
@@ -430,5 +435,49 @@ fn strip_xml_declaration(svg: &str) -> &str {
     match svg.find("<svg") {
         Some(i) => &svg[i..],
         None => svg,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::sweep_table;
+    use crate::scenario::{Sweep, SweepPoint, SweepResult};
+
+    #[test]
+    fn a_sweep_table_gives_relative_step_errors_and_an_absolute_one_for_a_zero_value() {
+        let point = |value: f64, step_error: f64| SweepPoint {
+            omega: 1.0,
+            step: 0.5,
+            value,
+            step_error,
+        };
+        let result = SweepResult {
+            sweep: Sweep {
+                name: "s".into(),
+                title: "t".into(),
+                cases: vec!["a".into()],
+                signal: "plant.d".into(),
+                amplitude: 0.1,
+                omegas: vec![1.0, 2.0, 3.0],
+                metric: "y.rmse".into(),
+                step: None,
+            },
+            series: vec![(
+                "a".into(),
+                "A".into(),
+                vec![point(2.0, 1e-4), point(0.0, 3e-9), point(1.0, 0.5)],
+            )],
+        };
+        let table = sweep_table(&result);
+        assert!(table.contains("| 1 | 2.000000 | 0.5 | 5.0e-3 |"), "{table}");
+        assert!(
+            table.contains("| 2 | 0.000000 | 0.5 | 3.0e-9 (absolute) † |"),
+            "{table}"
+        );
+        assert!(
+            table.contains("| 3 | 1.000000 | 0.5 | 5.0e1 † |"),
+            "{table}"
+        );
+        assert!(!table.contains("inf") && !table.contains("NaN"), "{table}");
     }
 }
