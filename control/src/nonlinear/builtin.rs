@@ -273,8 +273,35 @@ impl ControlAffine for Builtin {
     fn output_state(&self, i: usize) -> Option<(usize, f64)> {
         dispatch!(self, m => m.output_state(i))
     }
+    fn fields_into(&self, x: &[f64], j: usize, f: &mut [f64], g: &mut [f64]) {
+        dispatch!(self, m => m.fields_into(x, j, f, g))
+    }
     fn derivative(&self, x: &[f64], v: &[f64]) -> Values<f64> {
         // One dispatch, and f and g of the model compiled together.
         dispatch!(self, m => m.derivative(x, v))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Builtin;
+    use crate::nonlinear::ControlAffine;
+
+    #[test]
+    fn every_named_model_writes_the_fields_that_f_and_g_return_bit_for_bit() {
+        for name in ["test-problem-c", "cstr", "fermenter", "quadruple-tank"] {
+            let m = Builtin::named(name).unwrap();
+            let n = m.states().len();
+            for shift in [-0.3, 0.0, 0.7] {
+                let x: Vec<f64> = (0..n).map(|k| 0.4 + shift + 0.1 * k as f64).collect();
+                for j in 0..m.inputs().len() {
+                    let (mut f, mut g) = (vec![f64::NAN; n], vec![f64::NAN; n]);
+                    m.fields_into(&x, j, &mut f, &mut g);
+                    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                    assert_eq!(bits(&f), bits(&m.f(&x)), "{name}: f at {x:?}");
+                    assert_eq!(bits(&g), bits(&m.g(&x, j)), "{name}: g_{j} at {x:?}");
+                }
+            }
+        }
     }
 }

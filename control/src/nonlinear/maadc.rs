@@ -403,8 +403,13 @@ impl<M: ControlAffine + Clone> NonlinearMaadc<M> {
     }
 
     fn fields_into(&self, z: &[f64], out: &mut Fields) {
-        out.f = self.model.f(z);
-        out.g = self.model.g(z, 0);
+        let n = z.len();
+        if out.f.len() != n || out.g.len() != n {
+            // Sized once; then written in place.
+            out.f = smallvec::smallvec![0.0; n];
+            out.g = smallvec::smallvec![0.0; n];
+        }
+        self.model.fields_into(z, 0, &mut out.f, &mut out.g);
     }
 
     fn clamp(&self, u: f64) -> f64 {

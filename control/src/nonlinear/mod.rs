@@ -55,6 +55,14 @@ pub trait ControlAffine {
         None
     }
 
+    /// f(x) and g_j(x) into `f` and `g` (n values each, plain numbers): the values of
+    /// [`ControlAffine::f`] and [`ControlAffine::g`], for callers that need both at every
+    /// stage of an integration; a model may write them without building vectors.
+    fn fields_into(&self, x: &[f64], j: usize, f: &mut [f64], g: &mut [f64]) {
+        f.copy_from_slice(&self.f(x));
+        g.copy_from_slice(&self.g(x, j));
+    }
+
     /// ẋ for state `x` and inputs `v` (plain numbers).
     fn derivative(&self, x: &[f64], v: &[f64]) -> Values<f64> {
         let mut dx = self.f(x);

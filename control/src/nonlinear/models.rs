@@ -86,6 +86,14 @@ impl Cstr {
         let k = (x[1] / (c::<T>(1.0) + x[1] / c::<T>(self.gamma))).exp();
         (c::<T>(1.0) - x[0]) * k * c::<T>(self.damkohler)
     }
+
+    fn drift<T: Scalar>(&self, x: &[T]) -> [T; 2] {
+        let r = self.rate(x);
+        [
+            -x[0] * c::<T>(self.alpha) + r,
+            -x[1] * c::<T>(self.alpha) + r * c::<T>(self.b) - x[1] * c::<T>(self.beta),
+        ]
+    }
 }
 
 impl ControlAffine for Cstr {
@@ -99,14 +107,14 @@ impl ControlAffine for Cstr {
         names(&["y"])
     }
     fn f<T: Scalar>(&self, x: &[T]) -> Values<T> {
-        let r = self.rate(x);
-        smallvec::smallvec![
-            -x[0] * c::<T>(self.alpha) + r,
-            -x[1] * c::<T>(self.alpha) + r * c::<T>(self.b) - x[1] * c::<T>(self.beta),
-        ]
+        Values::from_slice(&self.drift(x))
     }
     fn g<T: Scalar>(&self, _x: &[T], _j: usize) -> Values<T> {
         smallvec::smallvec![c(0.0), c(self.beta)]
+    }
+    fn fields_into(&self, x: &[f64], _j: usize, f: &mut [f64], g: &mut [f64]) {
+        f.copy_from_slice(&self.drift(x));
+        g.copy_from_slice(&[0.0, self.beta]);
     }
     fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
         smallvec::smallvec![x[1]]
