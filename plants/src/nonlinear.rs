@@ -351,7 +351,7 @@ impl Model for NonlinearPlant {
                         inputs[j] = v[j] + dv[j] * tau;
                     }
                 }
-                out.copy_from_slice(&model.derivative(x, &inputs));
+                model.derivative_into(x, &inputs, out);
             },
             &mut self.state.x,
             h,

@@ -276,6 +276,9 @@ impl ControlAffine for Builtin {
     fn fields_into(&self, x: &[f64], j: usize, f: &mut [f64], g: &mut [f64]) {
         dispatch!(self, m => m.fields_into(x, j, f, g))
     }
+    fn derivative_into(&self, x: &[f64], v: &[f64], dx: &mut [f64]) {
+        dispatch!(self, m => m.derivative_into(x, v, dx))
+    }
     fn derivative(&self, x: &[f64], v: &[f64]) -> Values<f64> {
         // One dispatch, and f and g of the model compiled together.
         dispatch!(self, m => m.derivative(x, v))
@@ -288,7 +291,7 @@ mod tests {
     use crate::nonlinear::ControlAffine;
 
     #[test]
-    fn every_named_model_writes_the_fields_that_f_and_g_return_bit_for_bit() {
+    fn every_named_model_writes_the_fields_and_derivative_it_returns_bit_for_bit() {
         for name in ["test-problem-c", "cstr", "fermenter", "quadruple-tank"] {
             let m = Builtin::named(name).unwrap();
             let n = m.states().len();
@@ -301,6 +304,13 @@ mod tests {
                     assert_eq!(bits(&f), bits(&m.f(&x)), "{name}: f at {x:?}");
                     assert_eq!(bits(&g), bits(&m.g(&x, j)), "{name}: g_{j} at {x:?}");
                 }
+                let v: Vec<f64> = (0..m.inputs().len())
+                    .map(|j| shift - 0.2 * j as f64)
+                    .collect();
+                let mut dx = vec![f64::NAN; n];
+                m.derivative_into(&x, &v, &mut dx);
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&dx), bits(&m.derivative(&x, &v)), "{name}: ẋ at {x:?}");
             }
         }
     }

@@ -63,6 +63,12 @@ pub trait ControlAffine {
         g.copy_from_slice(&self.g(x, j));
     }
 
+    /// [`ControlAffine::derivative`] into `dx` (n values): the same values, without a
+    /// vector built per evaluation where the model writes them itself.
+    fn derivative_into(&self, x: &[f64], v: &[f64], dx: &mut [f64]) {
+        dx.copy_from_slice(&self.derivative(x, v));
+    }
+
     /// ẋ for state `x` and inputs `v` (plain numbers).
     fn derivative(&self, x: &[f64], v: &[f64]) -> Values<f64> {
         let mut dx = self.f(x);

@@ -116,6 +116,12 @@ impl ControlAffine for Cstr {
         f.copy_from_slice(&self.drift(x));
         g.copy_from_slice(&[0.0, self.beta]);
     }
+    fn derivative_into(&self, x: &[f64], v: &[f64], dx: &mut [f64]) {
+        // f + g·u term by term, as the default derivative sums them.
+        let [f0, f1] = self.drift(x);
+        dx[0] = f0 + 0.0 * v[0];
+        dx[1] = f1 + self.beta * v[0];
+    }
     fn h<T: Scalar>(&self, x: &[T]) -> Values<T> {
         smallvec::smallvec![x[1]]
     }
