@@ -11,7 +11,7 @@ use quell_validate::scenario::{RunOptions, Scenario};
 fn a_sweep_point_halves_its_step_until_its_step_error_is_within_the_target() {
     // §9.4's MAADC sweep at ω = 20 rad/s on a 10 s horizon from a scenario step of 8 ms. The
     // first try, 16 ms, is one the loop cannot run at (the plant state leaves the model's
-    // domain), so 8 ms is checked against 4 ms; its step error exceeds 0.1 %; at 4 ms,
+    // domain), so 8 ms is checked against 4 ms, not 16 ms again; its step error exceeds 0.1 %; at 4 ms,
     // checked against the 8 ms run, it is within.
     let mut s = Scenario::load(&root().join("validate/scenarios/cstr_9_4.toml")).unwrap();
     (s.step, s.stop) = (0.008, 10.0);

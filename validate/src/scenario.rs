@@ -1008,7 +1008,8 @@ impl Scenario {
     /// that still resolves the sine (ω·2h < π) and the loop runs at it, otherwise from a run
     /// at h/2; each halving then compares with the run before it, so a refinement costs one
     /// run at the new step. A start above the scenario's step that the loop cannot run at
-    /// (an FMU error) is halved too; at or below the scenario's step an error is the case's.
+    /// (an FMU error) is halved too, and that step is not tried again as the check; at or
+    /// below the scenario's step an error is the case's.
     /// Without `refine` (accuracy runs off) the first step's value alone.
     pub fn sweep_point(
         &self,
@@ -1031,10 +1032,15 @@ impl Scenario {
         // An FMU error at `h` (above the scenario's step, or at a check run) is not the case's.
         let cannot_run = |e: &ScenarioError| matches!(e, ScenarioError::Run(_, _, e) if matches!(**e, MasterError::Call { .. }));
         let mut h = self.sweep_step(sweep, omega);
+        // The last step the loop could not run at (then twice the step it runs at).
+        let mut refused = None;
         let mut value = loop {
             match run(h) {
                 Ok(v) => break v,
-                Err(e) if h > self.step && cannot_run(&e) => h /= 2.0,
+                Err(e) if h > self.step && cannot_run(&e) => {
+                    refused = Some(h);
+                    h /= 2.0
+                }
                 Err(e) => return Err(e),
             }
         };
@@ -1050,7 +1056,8 @@ impl Scenario {
         let floor = sweep.step.unwrap_or(0.0);
         let p = crate::accuracy::order(self.coupling);
         let doubled = 2.0 * h;
-        let mut coarser = if omega * doubled < std::f64::consts::PI
+        let mut coarser = if refused != Some(doubled)
+            && omega * doubled < std::f64::consts::PI
             && Experiment::new(self.start, self.stop, doubled)
                 .steps()
                 .is_ok()
