@@ -9,7 +9,8 @@
 //! `QUELL_BENCH_FILTER=MIMO` runs only the kinds whose label contains the text;
 //! `QUELL_BENCH_FMUS=dir` takes the FMUs from `dir`; `QUELL_BENCH_STEP_ONLY=1` times the steps
 //! alone, for an instruction count per doStep under a profiler (callgrind's inclusive
-//! fmi2DoStep over 1.1 M linear or 27 500 nonlinear steps, one kind at a time).
+//! fmi2DoStep over 1.1 M linear or 27 500 nonlinear steps, one kind at a time), without the
+//! 1.5 s of unmeasured steps that otherwise come before the first figure.
 
 use quell_modeldescription::{Causality, Variability};
 use quell_validate::import::{Fmu, Instance};
@@ -182,6 +183,25 @@ fn time_per(iterations: usize, mut f: impl FnMut(usize)) -> f64 {
     start.elapsed().as_nanos() as f64 / iterations as f64
 }
 
+/// How long the first kind's steps run unmeasured before any figure is taken.
+const WARM_UP: std::time::Duration = std::time::Duration::from_millis(1500);
+
+/// Steps an instance of `case` for `time`, unmeasured.
+fn warm_up(dir: &std::path::Path, case: &Case, time: std::time::Duration) {
+    let fmu = Fmu::open(&dir.join(case.fmu)).expect("run scripts/package.sh first");
+    let (in_vrs, in_values) = inputs(&fmu);
+    let inst = ready(&fmu, case);
+    inst.set_real(&in_vrs, &in_values).unwrap();
+    let start = Instant::now();
+    let mut n = 0u64;
+    while start.elapsed() < time {
+        for _ in 0..1000 {
+            inst.do_step(n as f64 * case.h, case.h).unwrap();
+            n += 1;
+        }
+    }
+}
+
 fn main() {
     // QUELL_BENCH_FMUS=dir benchmarks the FMUs of another build (one with line tables, for
     // a profiler).
@@ -192,7 +212,17 @@ fn main() {
     println!("|---|---|---:|---:|---:|---:|---:|---:|");
     // QUELL_BENCH_FILTER=text runs only the kinds whose label contains it.
     let filter = std::env::var("QUELL_BENCH_FILTER").unwrap_or_default();
-    for case in CASES.iter().filter(|c| c.label.contains(filter.as_str())) {
+    let step_only = std::env::var_os("QUELL_BENCH_STEP_ONLY").is_some();
+    let selected: Vec<&Case> = CASES
+        .iter()
+        .filter(|c| c.label.contains(filter.as_str()))
+        .collect();
+    if let (Some(first), false) = (selected.first(), step_only) {
+        // The core's clock and caches settle before the first figure (measured: the first
+        // kind took twice its own time alone without this).
+        warm_up(&dir, first, WARM_UP);
+    }
+    for case in selected {
         let fmu = Fmu::open(&dir.join(case.fmu)).expect("run scripts/package.sh first");
         let (in_vrs, in_values) = inputs(&fmu);
         let out_vrs = real_vrs(&fmu, Causality::Output);
@@ -219,7 +249,7 @@ fn main() {
             if let Some(vr) = internal {
                 per_step.push(f64::from(inst.get_integer(&[vr]).unwrap()[0]));
             }
-            if std::env::var_os("QUELL_BENCH_STEP_ONLY").is_some() {
+            if step_only {
                 // For profiling the step alone.
                 continue;
             }
