@@ -5,14 +5,14 @@
 
 use quell_tests::{fmu_dir, root};
 use quell_validate::accuracy::{order, step_error, step_error_from_coarser, TARGET};
-use quell_validate::scenario::{RunOptions, Scenario};
+use quell_validate::scenario::Scenario;
 
 #[test]
 fn a_sweep_point_halves_its_step_until_its_step_error_is_within_the_target() {
     // §9.4's MAADC sweep at ω = 20 rad/s on a 10 s horizon from a scenario step of 8 ms. The
     // first try, 16 ms, is one the loop cannot run at (the plant state leaves the model's
-    // domain), so 8 ms is checked against 4 ms, not 16 ms again; its step error exceeds 0.1 %; at 4 ms,
-    // checked against the 8 ms run, it is within.
+    // domain), so 8 ms is checked against 4 ms, not 16 ms again; its step error exceeds
+    // 0.1 %; at 4 ms, checked against the 8 ms run, it is within.
     let mut s = Scenario::load(&root().join("validate/scenarios/cstr_9_4.toml")).unwrap();
     (s.step, s.stop) = (0.008, 10.0);
     let fmus = s.import(&fmu_dir()).unwrap();
@@ -20,15 +20,7 @@ fn a_sweep_point_halves_its_step_until_its_step_error_is_within_the_target() {
     let (name, omega) = (w.cases[0].clone(), 20.0);
     assert_eq!(s.sweep_step(&w, omega), 0.016);
     let case = s.sweep_case(&w, &name, omega);
-    let at = |h: f64| {
-        let options = RunOptions {
-            step: Some(h),
-            metrics_only: true,
-            ..RunOptions::default()
-        };
-        s.run_case(&case, &fmus, &options)
-            .map(|r| s.sweep_value(&w, &r))
-    };
+    let at = |h: f64| s.sweep_value_at(&w, &case, &fmus, h);
     assert!(at(0.016).is_err(), "the loop runs at 16 ms");
     let p = order(s.coupling);
     let coarse = step_error(at(0.008).unwrap(), at(0.004).unwrap(), p);
@@ -87,16 +79,7 @@ fn a_sweep_point_takes_its_step_error_from_the_run_at_twice_its_step() {
     let w = s.sweeps[0].clone();
     let (name, omega) = (w.cases[0].clone(), 100.0);
     let case = s.sweep_case(&w, &name, omega);
-    let at = |h: f64| {
-        let options = RunOptions {
-            step: Some(h),
-            metrics_only: true,
-            ..RunOptions::default()
-        };
-        s.run_case(&case, &fmus, &options)
-            .map(|r| s.sweep_value(&w, &r))
-            .unwrap()
-    };
+    let at = |h: f64| s.sweep_value_at(&w, &case, &fmus, h).unwrap();
     let point = s.sweep_point(&w, &name, omega, &fmus, true).unwrap();
     assert_eq!(point.step, 1.0 / 64.0);
     assert_eq!(point.value.to_bits(), at(1.0 / 64.0).to_bits());

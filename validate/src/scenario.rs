@@ -1020,15 +1020,7 @@ impl Scenario {
         refine: bool,
     ) -> Result<SweepPoint, ScenarioError> {
         let case = self.sweep_case(sweep, name, omega);
-        let run = |h: f64| {
-            let options = RunOptions {
-                step: Some(h),
-                metrics_only: true,
-                ..RunOptions::default()
-            };
-            self.run_case(&case, fmus, &options)
-                .map(|r| self.sweep_value(sweep, &r))
-        };
+        let run = |h: f64| self.sweep_value_at(sweep, &case, fmus, h);
         // An FMU error at `h` (above the scenario's step, or at a check run) is not the case's.
         let cannot_run = |e: &ScenarioError| matches!(e, ScenarioError::Run(_, _, e) if matches!(**e, MasterError::Call { .. }));
         let mut h = self.sweep_step(sweep, omega);
@@ -1120,6 +1112,24 @@ impl Scenario {
         };
         case.signals.insert(sweep.signal.clone(), signal);
         case
+    }
+
+    /// The swept metric of `case` (a [`Scenario::sweep_case`]) run once at step `h`, metrics
+    /// only: one of the runs [`Scenario::sweep_point`] chooses among.
+    pub fn sweep_value_at(
+        &self,
+        sweep: &Sweep,
+        case: &Case,
+        fmus: &BTreeMap<String, Fmu>,
+        h: f64,
+    ) -> Result<f64, ScenarioError> {
+        let options = RunOptions {
+            step: Some(h),
+            metrics_only: true,
+            ..RunOptions::default()
+        };
+        self.run_case(case, fmus, &options)
+            .map(|r| self.sweep_value(sweep, &r))
     }
 
     /// The swept metric of a sweep case's result (NaN if missing).
