@@ -14,6 +14,12 @@ use super::integrate::{first_step_of, IntegrationError, Stats, Tolerance};
 /// Stages of a step (the thirteenth evaluation, at the new state, starts the next step).
 const STAGES: usize = 12;
 
+/// A step that would end less than a tenth of its length before h is stretched to end on
+/// h, as MATLAB's ode45 does: the sliver step it would leave costs a full step's
+/// evaluations, and the stretched step stays under error control (rejected and shortened if
+/// its error is too large).
+const STRETCH: f64 = 1.1;
+
 /// Stage times as fractions of the step.
 const C: [f64; STAGES] = [
     0.0,
@@ -448,12 +454,14 @@ impl Dop853 {
             ..Stats::default()
         };
         let mut proposed = dt;
+        // No stretch on the retry of a rejected step (it would undo the shortening).
+        let mut stretch = STRETCH;
         self.single = None;
         while t < h {
             if stats.accepted + stats.rejected >= tol.max_steps {
                 return Err(IntegrationError::TooManySteps(tol.max_steps));
             }
-            let last = t + dt >= h * (1.0 - 1e-14);
+            let last = t + stretch * dt >= h * (1.0 - 1e-14);
             if last {
                 proposed = dt;
                 dt = h - t;
@@ -496,6 +504,7 @@ impl Dop853 {
             };
             if !err.is_finite() {
                 stats.rejected += 1;
+                stretch = 1.0;
                 dt *= 0.25;
                 if dt < h * 1e-14 {
                     return Err(IntegrationError::NonFinite {
@@ -512,6 +521,7 @@ impl Dop853 {
                 // The derivative at the new state starts the next step.
                 self.k.swap(0, STAGES);
                 stats.accepted += 1;
+                stretch = STRETCH;
                 stats.last_step = dt;
                 self.single = (stats.accepted == 1 && t == h).then_some(dt);
                 let grow = if err == 0.0 {
@@ -525,6 +535,7 @@ impl Dop853 {
                 stats.next_step = if shortened { proposed } else { dt };
             } else {
                 stats.rejected += 1;
+                stretch = 1.0;
                 dt *= (0.9 * err.powf(-1.0 / 8.0)).clamp(0.2, 1.0);
             }
         }
@@ -593,6 +604,28 @@ mod tests {
         assert!(x[1].abs() < 1e-7 * omega, "ẋ(10) = {}", x[1]);
         let steps = stats.accepted + stats.rejected;
         assert!(steps < 400, "{steps} steps for ten periods");
+    }
+
+    #[test]
+    fn a_step_a_little_short_of_the_end_is_stretched_to_it_instead_of_leaving_a_sliver() {
+        // ẋ = −x over 0.1 from a suggested step 5 % short: one step, not 0.095 and 0.005.
+        let tol = Tolerance {
+            rtol: 1e-10,
+            atol: 1e-12,
+            max_steps: 100,
+        };
+        let field = |_: f64, x: &[f64], dx: &mut [f64]| dx[0] = -x[0];
+        let mut integrator = Dop853::default();
+        let mut x = [1.0];
+        let stats = integrator.advance(field, &mut x, 0.1, 0.095, &tol).unwrap();
+        assert_eq!((stats.accepted, stats.rejected), (1, 0));
+        assert!((x[0] - (-0.1f64).exp()).abs() < 1e-14, "x(0.1) = {}", x[0]);
+        // A suggestion 20 % short is not stretched: it is the step the last call's error
+        // control chose, and the rest of the interval is a step of its own.
+        let mut x = [1.0];
+        let stats = integrator.advance(field, &mut x, 0.1, 0.08, &tol).unwrap();
+        assert_eq!(stats.accepted, 2);
+        assert!((x[0] - (-0.1f64).exp()).abs() < 1e-14, "x(0.1) = {}", x[0]);
     }
 
     #[test]
