@@ -417,8 +417,9 @@ struct Connection {
 enum Source {
     /// Read from an FMU.
     Port(Port),
-    /// The value of signal `i` (an input driven by it).
-    Signal(usize, TypeKey),
+    /// The value of signal `i` (an input driven by it); the index of its drive among the
+    /// run's signals, if its FMU takes part (its value at an exchange is kept there).
+    Signal(usize, TypeKey, Option<usize>),
 }
 
 /// A co-simulation set up from named FMUs.
@@ -829,6 +830,8 @@ struct Run<'m, 'a> {
     signal_set: Vec<Option<LastSet>>,
     /// Per signal, its value and slope at the current exchange.
     signal_now: Vec<(f64, Option<f64>)>,
+    /// The time of the current exchange's `signal_now` (NaN: none yet).
+    signal_now_at: f64,
     /// The Real signals grouped by FMU; the others are set one by one.
     signal_groups: Vec<SignalGroup>,
     sources: Vec<Source>,
@@ -893,7 +896,7 @@ impl<'m, 'a> Run<'m, 'a> {
             .iter()
             .map(|(_, port)| {
                 if let Some(i) = m.signals.iter().position(|(p, _, _)| p == port) {
-                    Source::Signal(i, port.ty)
+                    Source::Signal(i, port.ty, signals.iter().position(|(j, _)| *j == i))
                 } else if let Some(c) = m.connections.iter().find(|c| c.target == *port) {
                     if needed[port.fmu] {
                         Source::Port(*port)
@@ -966,6 +969,7 @@ impl<'m, 'a> Run<'m, 'a> {
             signal_ahead: vec![(f64::NAN, 0.0); signals.len()],
             signal_set: vec![None; signals.len()],
             signal_now: vec![(0.0, None); signals.len()],
+            signal_now_at: f64::NAN,
             signal_groups,
             signals,
             fetched: vec![0.0; sources.len()],
@@ -1234,6 +1238,7 @@ impl<'m, 'a> Run<'m, 'a> {
                 self.signal_set[k] = Some(LastSet::after(None, value, None, false));
             }
         }
+        self.signal_now_at = t;
         let mut groups = std::mem::take(&mut self.signal_groups);
         let result = groups
             .iter_mut()
@@ -1425,9 +1430,17 @@ impl<'m, 'a> Run<'m, 'a> {
                 continue;
             }
             let sample = match &self.sources[k] {
-                Source::Signal(i, ty) => {
-                    let at = if left { t.next_down() } else { t };
-                    let v = self.m.signals[*i].1.value(at);
+                Source::Signal(i, ty, drive) => {
+                    let v = match drive {
+                        // The value the exchange at t just set (the same evaluation).
+                        Some(k) if !left && self.signal_now_at.to_bits() == t.to_bits() => {
+                            self.signal_now[*k].0
+                        }
+                        _ => {
+                            let at = if left { t.next_down() } else { t };
+                            self.m.signals[*i].1.value(at)
+                        }
+                    };
                     match ty {
                         TypeKey::Integer => Sample::Integer(v.round() as i32),
                         TypeKey::Boolean => Sample::Boolean(v != 0.0),
