@@ -34,6 +34,8 @@ struct Work {
     /// Whether an external input's slope in `ws` is non-zero (`w`, `ws` are then not the
     /// held inputs a held step can start from).
     external_ramp: bool,
+    /// Whether a line's slope in `ws` is non-zero.
+    lines_ramp: bool,
     /// Whether `z` holds the outputs for (`t`, `external`).
     cached: bool,
     t: f64,
@@ -159,6 +161,7 @@ impl HeldSystem {
             zd: vec![0.0; p],
             ramp: false,
             external_ramp: false,
+            lines_ramp: false,
             cached: false,
             t: 0.0,
             external: vec![0.0; external],
@@ -362,10 +365,11 @@ impl HeldSystem {
             ws[k] = s;
         }
         *external_ramp = *ramp;
+        let mut lines_ramp = false;
         let mut offset = e;
         for line in &self.lines {
             let c = line.channels();
-            *ramp |= line.values_at(
+            lines_ramp |= line.values_at(
                 t,
                 h,
                 at,
@@ -374,7 +378,35 @@ impl HeldSystem {
             );
             offset += c;
         }
-        *ramp
+        self.work.lines_ramp = lines_ramp;
+        self.work.ramp |= lines_ramp;
+        self.work.ramp
+    }
+
+    /// As [`HeldSystem::fill_inputs`] at instant t (h = 0) when `w`, `ws` hold a fill at t:
+    /// only the external inputs' part is written (the lines' values at t are already there).
+    fn refill_external(&mut self, external: &[f64], slopes: &[f64]) {
+        let Work {
+            w,
+            ws,
+            ramp,
+            external_ramp,
+            lines_ramp,
+            ..
+        } = &mut self.work;
+        *external_ramp = false;
+        for (k, x) in external.iter().enumerate() {
+            let s = slopes.get(k).copied().unwrap_or(0.0);
+            w[k] = if s == 0.0 {
+                *x
+            } else {
+                *external_ramp = true;
+                // The same sum fill_inputs forms at the instant (a zero offset).
+                x + s * 0.0
+            };
+            ws[k] = s;
+        }
+        *ramp = *external_ramp || *lines_ramp;
     }
 
     /// The outputs at instant `t` for the current `external` inputs (cached: a second call
@@ -406,7 +438,14 @@ impl HeldSystem {
         if self.work.holds_rates(t, external, external_slopes) {
             return &self.work.zd;
         }
-        self.fill_inputs(t, 0.0, 0.0, external, external_slopes);
+        // The outputs just computed for this instant and these inputs left the lines'
+        // values at t in w, ws (anything that changes the lines or the state makes them
+        // stale).
+        if self.work.holds_outputs(t, external) {
+            self.refill_external(external, external_slopes);
+        } else {
+            self.fill_inputs(t, 0.0, 0.0, external, external_slopes);
+        }
         let Work { w, ws, zd, .. } = &mut self.work;
         self.ca.product(&self.x, zd);
         self.cb.add_product(w, zd);

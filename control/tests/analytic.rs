@@ -249,3 +249,52 @@ fn output_rates_asked_again_are_kept_and_follow_the_state_inputs_and_slopes() {
     lag.shift_state(0, &[1.0], 0.25);
     assert_ne!(rate(&mut lag, h, 1.0, 0.5), moved, "a shifted state");
 }
+
+#[test]
+fn output_rates_after_the_outputs_of_the_same_instant_are_those_asked_alone() {
+    // A master reads an output and then its derivative at each exchange: the rates then take
+    // the dead-time line's values from the outputs' evaluation. They must be those computed
+    // from scratch, bit for bit, with ramped inputs and the dead-time line ramping too.
+    let mut design = FopdtMaadcDesign::conical_tank();
+    design.delay = 0.3;
+    let mut both = FopdtMaadc::new(design.clone()).unwrap();
+    let mut alone = FopdtMaadc::new(design).unwrap();
+    let h = 0.1;
+    for i in 0..40 {
+        let t = f64::from(i) * h;
+        let (r, dr) = (1.0 + 0.2 * (0.7 * t).sin(), 0.14 * (0.7 * t).cos());
+        let (y, dy) = (0.4 * (1.3 * t).sin(), 0.52 * (1.3 * t).cos());
+        let c = both.controller();
+        let out = c.outputs(t, r, y);
+        let rates = c.rates(t, r, y, dr, dy);
+        let held = c.rates(t, r, y, 0.0, 0.0);
+        let c0 = alone.controller();
+        let alone_rates = c0.rates(t, r, y, dr, dy);
+        assert_eq!(rates.u.to_bits(), alone_rates.u.to_bits(), "u̇ at t = {t}");
+        assert_eq!(
+            rates.d_hat.to_bits(),
+            alone_rates.d_hat.to_bits(),
+            "d̂̇ at t = {t}"
+        );
+        assert_eq!(
+            rates.u_c.to_bits(),
+            alone_rates.u_c.to_bits(),
+            "u̇_c at t = {t}"
+        );
+        assert_eq!(
+            c0.outputs(t, r, y).u.to_bits(),
+            out.u.to_bits(),
+            "u at t = {t}"
+        );
+        let held_alone = c0.rates(t, r, y, 0.0, 0.0);
+        assert_eq!(
+            held.u.to_bits(),
+            held_alone.u.to_bits(),
+            "held u̇ at t = {t}"
+        );
+        for c in [both.controller(), alone.controller()] {
+            let applied = c.unlimited(t, r, y, dr, dy, true);
+            c.advance(t, h, r, y, dr, dy, applied);
+        }
+    }
+}
