@@ -242,7 +242,7 @@ pub enum Feed {
     Constant(f64),
 }
 
-/// A value to record: a block output, or a block input (what feeds it).
+/// A value to record: a block output, a block input (what feeds it), or a signal.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Probe {
     /// Output `output` of block `block`.
@@ -259,6 +259,25 @@ pub enum Probe {
         /// Its input.
         input: usize,
     },
+    /// Signal `k` itself (the same numbering as [`Feed::Signal`]), whether or not a block
+    /// input is fed by it.
+    Signal(usize),
+}
+
+impl Probe {
+    /// The number of signals a run with `feeds` and `probes` evaluates: one past the
+    /// highest signal index either names.
+    pub fn signal_count(feeds: &[Vec<Feed>], probes: &[Probe]) -> usize {
+        let fed = feeds.iter().flatten().filter_map(|f| match f {
+            Feed::Signal(k) => Some(k + 1),
+            _ => None,
+        });
+        let probed = probes.iter().filter_map(|p| match p {
+            Probe::Signal(k) => Some(k + 1),
+            _ => None,
+        });
+        fed.chain(probed).max().unwrap_or(0)
+    }
 }
 
 /// A loop of blocks and what feeds each block input.
@@ -518,8 +537,9 @@ fn interpolate(
 /// degree 5 on the same samples.
 const HISTORY_POINTS: usize = 10;
 
-/// Evaluation scratch for every block.
+/// Evaluation scratch for every block (and the signals of the last evaluation).
 struct Scratch {
+    signals: Vec<f64>,
     u: Vec<Vec<f64>>,
     channels: Vec<Vec<f64>>,
     w: Vec<Vec<f64>>,
@@ -565,6 +585,7 @@ impl<'a> Machine<'a> {
             offsets.push(offsets.last().unwrap() + b.states());
         }
         let scratch = Scratch {
+            signals: Vec::new(),
             u: lp.blocks.iter().map(|b| vec![0.0; b.inputs()]).collect(),
             channels: lp
                 .blocks
@@ -595,6 +616,8 @@ impl<'a> Machine<'a> {
     /// delayed channels `channels` (blocks and lines in order) and constant feeds scaled by
     /// `constants` (1 for the loop itself, 0 for its linear part alone).
     fn evaluate_given(&mut self, x: &[f64], signals: &[f64], channels: &[f64], constants: f64) {
+        self.scratch.signals.clear();
+        self.scratch.signals.extend_from_slice(signals);
         let mut at = 0;
         for mine in &mut self.scratch.channels {
             let c = mine.len();
@@ -617,6 +640,7 @@ impl<'a> Machine<'a> {
                 w,
                 z,
                 y,
+                ..
             } = &mut self.scratch;
             block.evaluate(xs, &u[b], &channels[b], &mut w[b], &mut z[b], &mut y[b]);
         }
@@ -706,6 +730,7 @@ impl<'a> Machine<'a> {
         match *p {
             Probe::Output { block, output } => self.scratch.y[block][output],
             Probe::Input { block, input } => self.scratch.u[block][input],
+            Probe::Signal(k) => self.scratch.signals[k],
         }
     }
 }
@@ -1428,16 +1453,7 @@ pub fn simulate_with(
         .min(span);
     let jumps = discontinuities(lp, settings, breakpoints);
     let mut intervals = Intervals::new(&jumps, quadratures, settings.start, settings.stop, spacing);
-    let signals = lp
-        .feeds
-        .iter()
-        .flatten()
-        .filter_map(|f| match f {
-            Feed::Signal(k) => Some(k + 1),
-            _ => None,
-        })
-        .max()
-        .unwrap_or(0);
+    let signals = Probe::signal_count(&lp.feeds, probes);
     let linear = m.linearize(signals, probes);
     let n = linear.states;
     let mut x = vec![0.0; n + 2 * quadratures.len()];
@@ -1790,6 +1806,26 @@ mod tests {
             &settings(2.5),
         )
         .unwrap();
+        // The same reference read from its signal (no block input needed): the same run.
+        let quadrature = [Quadrature {
+            signal: 0,
+            reference: 1,
+            from: 0.5,
+            to: 2.0 * theta,
+        }];
+        let step_or = |k: usize, t: f64| match k {
+            0 if t >= 0.0 => 1.0,
+            0 => 0.0,
+            _ => 3.0,
+        };
+        let direct = [probes[0], Probe::Signal(0), Probe::Signal(1)];
+        let read = simulate_with(&lp, &step_or, &[], &direct, &quadrature, &settings(2.5)).unwrap();
+        assert_eq!(read.integrals, run.integrals);
+        for (a, b) in read.samples.iter().zip(&run.samples) {
+            assert_eq!(a.values[..2], b.values[..2], "t = {}", a.t);
+            // A signal no block is fed by is evaluated for its probe.
+            assert_eq!(a.values[2], 3.0);
+        }
         let e = |t: f64| 1.0 - k * (1.0 - (-(t - theta) / t_c).exp());
         // e crosses zero at t* = θ + T ln 2 (k = 2): |e| splits there.
         let crossing = theta + t_c * 2f64.ln();

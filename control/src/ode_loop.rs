@@ -52,7 +52,7 @@ struct Evaluator<'a> {
 }
 
 impl<'a> Evaluator<'a> {
-    fn new(lp: &'a OdeLoop) -> Result<Self, ReferenceError> {
+    fn new(lp: &'a OdeLoop, probes: &[Probe]) -> Result<Self, ReferenceError> {
         if lp.feeds.len() != lp.blocks.len() {
             return Err(ReferenceError::Invalid(format!(
                 "{} blocks but feeds for {}",
@@ -60,7 +60,6 @@ impl<'a> Evaluator<'a> {
                 lp.feeds.len()
             )));
         }
-        let mut signals = 0;
         for (b, (block, feeds)) in lp.blocks.iter().zip(&lp.feeds).enumerate() {
             if feeds.len() != block.inputs() {
                 return Err(ReferenceError::Invalid(format!(
@@ -78,8 +77,7 @@ impl<'a> Evaluator<'a> {
                             )));
                         }
                     }
-                    Feed::Signal(k) => signals = signals.max(k + 1),
-                    Feed::Constant(_) => {}
+                    Feed::Signal(_) | Feed::Constant(_) => {}
                 }
             }
         }
@@ -98,7 +96,7 @@ impl<'a> Evaluator<'a> {
             offsets,
             u: lp.blocks.iter().map(|b| vec![0.0; b.inputs()]).collect(),
             y: lp.blocks.iter().map(|b| vec![0.0; b.outputs()]).collect(),
-            signals: vec![0.0; signals],
+            signals: vec![0.0; Probe::signal_count(&lp.feeds, probes)],
         })
     }
 
@@ -148,6 +146,7 @@ impl<'a> Evaluator<'a> {
         match *p {
             Probe::Output { block, output } => self.y[block][output],
             Probe::Input { block, input } => self.u[block][input],
+            Probe::Signal(k) => self.signals[k],
         }
     }
 }
@@ -169,7 +168,7 @@ pub fn simulate(
             "start = {start}, stop = {stop}: expected finite start < stop"
         )));
     }
-    let mut ev = Evaluator::new(lp)?;
+    let mut ev = Evaluator::new(lp, probes)?;
     let n = *ev.offsets.last().unwrap_or(&0);
     let mut x = vec![0.0; n + 2 * quadratures.len()];
     for (b, block) in lp.blocks.iter().enumerate() {
@@ -353,6 +352,8 @@ mod tests {
                 output: 0,
             },
             Probe::Input { block: 0, input: 0 },
+            // A signal no block is fed by, evaluated for its probe.
+            Probe::Signal(0),
         ];
         let settings = Settings {
             start: 0.0,
@@ -366,7 +367,7 @@ mod tests {
         };
         let run = simulate(
             &lp,
-            &|_, _| 0.0,
+            &|_, t| 2.0 * t,
             &[],
             &probes,
             &[Quadrature {
@@ -379,6 +380,7 @@ mod tests {
         )
         .unwrap();
         for s in &run.samples {
+            assert_eq!(s.values[2], 2.0 * s.t);
             let want = 1.0 / (1.0 + 2.0 * s.t).sqrt();
             assert!(
                 (s.values[0] - want).abs() < 1e-9,
@@ -408,6 +410,6 @@ mod tests {
                 }],
             ],
         };
-        assert!(Evaluator::new(&lp).is_err());
+        assert!(Evaluator::new(&lp, &[]).is_err());
     }
 }
