@@ -107,3 +107,30 @@ fn the_nonlinear_maadc_loop_reference_is_the_limit_of_the_co_simulation() {
         assert!((half / reference - 1.0).abs() > 2.0 * (limit / reference - 1.0).abs());
     }
 }
+
+#[test]
+fn a_reference_leaves_out_the_controller_a_case_does_not_connect_and_reads_its_driven_input() {
+    // §4.4 'maadc': the AADC FMU is fed the measurement as an observer but drives nothing,
+    // and the metric's reference is its setpoint input aadc.r, a driven signal. The reference
+    // integrates the plant and the MAADC only and reads aadc.r from its signal; it is still
+    // the co-simulation's limit as h halves (the Richardson value of h and h/2).
+    let s = load("test_problem_b_4_4.toml");
+    let fmus = s.import(&fmu_dir()).unwrap();
+    let c = s.case("maadc").unwrap();
+    let r = &reference_metrics(&s, c, &fmus).unwrap()["tracking"];
+    let run = |k: f64| {
+        s.run_case(c, &fmus, &RunOptions::at(s.step / k))
+            .unwrap()
+            .metrics["tracking"]
+    };
+    let (h, h2) = (run(1.0), run(2.0));
+    for (kind, reference, at_h, half) in
+        [("iae", r.iae, h.iae, h2.iae), ("ise", r.ise, h.ise, h2.ise)]
+    {
+        let limit = richardson(at_h, half);
+        assert!(
+            (limit / reference - 1.0).abs() < 1e-6,
+            "{kind}: reference {reference}, co-simulation limit {limit}"
+        );
+    }
+}

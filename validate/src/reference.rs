@@ -223,22 +223,43 @@ pub fn reference_metrics(
         signals,
         connections,
     } = scenario.setup(case);
-    // The FMUs the case uses: connected, driven or judged by a metric.
+    // The FMUs the metrics need: those whose outputs (or connected inputs) they read and,
+    // through the connections, every FMU feeding one of those. A metric that reads a driven
+    // input reads its signal. An FMU nothing needed reads from (a controller the case leaves
+    // unconnected, fed the measurement as an observer) is not integrated: its states would
+    // only add to the integrator's work and error control.
+    let mut needed: Vec<&str> = Vec::new();
+    for m in &scenario.metrics {
+        for q in [&m.signal, &m.reference] {
+            let (f, _) = split(q)?;
+            if !signals.contains_key(q.as_str()) && !needed.contains(&f) {
+                needed.push(f);
+            }
+        }
+    }
+    let mut links = Vec::new();
+    for [a, b] in &connections {
+        links.push((split(a)?.0, split(b)?.0));
+    }
+    while let Some((source, _)) = links
+        .iter()
+        .find(|(source, target)| needed.contains(target) && !needed.contains(source))
+    {
+        needed.push(source);
+    }
+    // In the order the case names them: connections first, then metrics.
     let mut used: Vec<String> = Vec::new();
-    let mut mention = |q: &str| -> Result<(), ReferenceError> {
+    let named = connections.iter().flatten().chain(
+        scenario
+            .metrics
+            .iter()
+            .flat_map(|m| [&m.signal, &m.reference]),
+    );
+    for q in named {
         let (f, _) = split(q)?;
-        if !used.iter().any(|u| u == f) {
+        if needed.contains(&f) && !used.iter().any(|u| u == f) {
             used.push(f.to_string());
         }
-        Ok(())
-    };
-    for [a, b] in &connections {
-        mention(a)?;
-        mention(b)?;
-    }
-    for m in &scenario.metrics {
-        mention(&m.signal)?;
-        mention(&m.reference)?;
     }
     let mut blocks = Vec::new();
     let mut index = BTreeMap::new();
@@ -298,6 +319,9 @@ pub fn reference_metrics(
         }
     }
     for [from, to] in &connections {
+        if !index.contains_key(split(to)?.0) {
+            continue;
+        }
         let (s, o) = port(from, true)?;
         let (b, i) = port(to, false)?;
         feeds[b][i] = Feed::Block {
@@ -306,6 +330,9 @@ pub fn reference_metrics(
         };
     }
     let probe = |q: &str| -> Result<Probe, ReferenceError> {
+        if let Some(k) = signal_list.iter().position(|(name, _)| name == q) {
+            return Ok(Probe::Signal(k));
+        }
         port(q, true)
             .map(|(block, output)| Probe::Output { block, output })
             .or_else(|_| port(q, false).map(|(block, input)| Probe::Input { block, input }))
