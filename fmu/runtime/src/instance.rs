@@ -664,26 +664,43 @@ impl<M: Model> Instance<M> {
                     .slot(Access::Real, *vr)
                     .is_some_and(|slot| self.layout.stepping_input_accepts(slot, value(k)))
             });
-        let (tunes, previous) = if plain_inputs {
-            (false, None)
-        } else {
-            let check = |v: &Variable, k: usize| {
-                let x = value(k);
-                if !x.is_finite() {
-                    return Some(format!("value {x} is not a finite number"));
-                }
-                let Kind::Real { min, max, .. } = v.kind else {
-                    return None;
-                };
-                (min.is_some_and(|lo| x < lo) || max.is_some_and(|hi| x > hi))
-                    .then(|| format!("value {x} is outside {}", range_text(min, max)))
+        if plain_inputs {
+            // Nothing to check, log or tune: the values go in and the outputs they feed
+            // through to are due again.
+            if self.store_reals(vrs, &value) {
+                self.invalidate();
+            }
+            self.sim.rates_valid = false;
+            return Status::Ok;
+        }
+        let check = |v: &Variable, k: usize| {
+            let x = value(k);
+            if !x.is_finite() {
+                return Some(format!("value {x} is not a finite number"));
+            }
+            let Kind::Real { min, max, .. } = v.kind else {
+                return None;
             };
-            let tunes = match self.check_set(FUNC, Access::Real, vrs, check) {
-                Ok(t) => t,
-                Err(s) => return s,
-            };
-            (tunes, tunes.then(|| self.sim.values.clone()))
+            (min.is_some_and(|lo| x < lo) || max.is_some_and(|hi| x > hi))
+                .then(|| format!("value {x} is outside {}", range_text(min, max)))
         };
+        let tunes = match self.check_set(FUNC, Access::Real, vrs, check) {
+            Ok(t) => t,
+            Err(s) => return s,
+        };
+        let previous = tunes.then(|| self.sim.values.clone());
+        let invalidates = self.store_reals(vrs, &value);
+        if self.tracing() {
+            let shown: Vec<f64> = (0..vrs.len()).map(&value).collect();
+            self.trace(|| format!("{FUNC}(vr={vrs:?}, value={shown:?})"));
+        }
+        self.after_set(FUNC, invalidates || tunes, previous)
+    }
+
+    /// Stores the Reals of checked `vrs`; returns whether one that changed feeds through to
+    /// an output.
+    #[inline]
+    fn store_reals(&mut self, vrs: &[u32], value: &impl Fn(usize) -> f64) -> bool {
         let mut invalidates = false;
         for (k, vr) in vrs.iter().enumerate() {
             let slot = self.slot(Access::Real, *vr);
@@ -693,11 +710,7 @@ impl<M: Model> Instance<M> {
                 self.sim.values.reals[slot] = x;
             }
         }
-        if self.tracing() {
-            let shown: Vec<f64> = (0..vrs.len()).map(&value).collect();
-            self.trace(|| format!("{FUNC}(vr={vrs:?}, value={shown:?})"));
-        }
-        self.after_set(FUNC, invalidates || tunes, previous)
+        invalidates
     }
 
     /// fmi2SetInteger: rejects values outside [min, max].
