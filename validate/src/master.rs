@@ -841,8 +841,8 @@ struct Run<'m, 'a> {
     left_groups: Vec<RecordGroup>,
     /// Per recorded source, whether the sink wants its left limit.
     left_wanted: Vec<bool>,
-    /// Per recorded source, its value read by a group at the current sample.
-    fetched: Vec<f64>,
+    /// The recorded sources not read by a record group: signals and non-Real ports.
+    singles: Vec<usize>,
     instances: Vec<Option<Instance>>,
     row: Vec<Sample>,
     rows: u64,
@@ -972,7 +972,9 @@ impl<'m, 'a> Run<'m, 'a> {
             signal_now_at: f64::NAN,
             signal_groups,
             signals,
-            fetched: vec![0.0; sources.len()],
+            singles: (0..sources.len())
+                .filter(|&k| !matches!(sources[k], Source::Port(p) if p.ty == TypeKey::Real))
+                .collect(),
             record_groups,
             left_groups: Vec::new(),
             left_wanted: vec![false; sources.len()],
@@ -1402,6 +1404,23 @@ impl<'m, 'a> Run<'m, 'a> {
     /// Reads the recorded values at `t` into `self.row`; signals at their left limit if
     /// `left` (the FMUs' values are what they are before the exchange).
     fn sample_into(&mut self, t: f64, left: bool) -> Result<(), MasterError> {
+        // The row is overwritten in place (it has one sample per source after the first); a
+        // Real goes into a Real slot without dropping and rebuilding the sample.
+        let mut row = std::mem::take(&mut self.row);
+        if row.len() != self.sources.len() {
+            row.resize(self.sources.len(), Sample::Real(0.0));
+        }
+        let real = |slot: &mut Sample, v: f64| match slot {
+            Sample::Real(x) => *x = v,
+            other => *other = Sample::Real(v),
+        };
+        if left {
+            for (slot, wanted) in row.iter_mut().zip(&self.left_wanted) {
+                if !wanted {
+                    real(slot, f64::NAN);
+                }
+            }
+        }
         let groups = if left {
             &mut self.left_groups
         } else {
@@ -1418,23 +1437,20 @@ impl<'m, 'a> Run<'m, 'a> {
                 inst.get_real_into(&g.vrs, &mut g.values),
             )?;
             for (column, value) in g.columns.iter().zip(&g.values) {
-                self.fetched[*column] = *value;
+                real(&mut row[*column], *value);
             }
         }
-        // The row is overwritten in place (it has one sample per source after the first).
-        let mut row = std::mem::take(&mut self.row);
-        row.resize(self.sources.len(), Sample::Real(0.0));
-        for (k, slot) in row.iter_mut().enumerate() {
+        for &k in &self.singles {
             if left && !self.left_wanted[k] {
-                *slot = Sample::Real(f64::NAN);
                 continue;
             }
-            let sample = match &self.sources[k] {
+            let slot = &mut row[k];
+            match &self.sources[k] {
                 Source::Signal(i, ty, drive) => {
                     let v = match drive {
                         // The value the exchange at t just set (the same evaluation).
-                        Some(k) if !left && self.signal_now_at.to_bits() == t.to_bits() => {
-                            self.signal_now[*k].0
+                        Some(d) if !left && self.signal_now_at.to_bits() == t.to_bits() => {
+                            self.signal_now[*d].0
                         }
                         _ => {
                             let at = if left { t.next_down() } else { t };
@@ -1442,15 +1458,18 @@ impl<'m, 'a> Run<'m, 'a> {
                         }
                     };
                     match ty {
-                        TypeKey::Integer => Sample::Integer(v.round() as i32),
-                        TypeKey::Boolean => Sample::Boolean(v != 0.0),
-                        _ => Sample::Real(v),
+                        TypeKey::Integer => *slot = Sample::Integer(v.round() as i32),
+                        TypeKey::Boolean => *slot = Sample::Boolean(v != 0.0),
+                        _ => real(slot, v),
                     }
                 }
                 Source::Port(port) => {
                     let inst = self.inst(port.fmu);
-                    match port.ty {
-                        TypeKey::Real => Sample::Real(self.fetched[k]),
+                    *slot = match port.ty {
+                        // (Real ports are read by their record group, not here.)
+                        TypeKey::Real => {
+                            Sample::Real(self.check(port.fmu, t, inst.get_real(&[port.vr]))?[0])
+                        }
                         TypeKey::Integer => Sample::Integer(
                             self.check(port.fmu, t, inst.get_integer(&[port.vr]))?[0],
                         ),
@@ -1462,10 +1481,9 @@ impl<'m, 'a> Run<'m, 'a> {
                                 .pop()
                                 .unwrap_or_default(),
                         ),
-                    }
+                    };
                 }
-            };
-            *slot = sample;
+            }
         }
         self.row = row;
         Ok(())
