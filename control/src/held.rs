@@ -345,28 +345,10 @@ impl HeldSystem {
     /// (moved along their slopes) and every line's delayed channels. Returns whether any
     /// input ramps.
     fn fill_inputs(&mut self, t: f64, h: f64, at: f64, external: &[f64], slopes: &[f64]) -> bool {
-        let e = self.external;
-        let Work {
-            w,
-            ws,
-            ramp,
-            external_ramp,
-            ..
-        } = &mut self.work;
-        *ramp = false;
-        for k in 0..e {
-            let s = slopes.get(k).copied().unwrap_or(0.0);
-            w[k] = if s == 0.0 {
-                external[k]
-            } else {
-                *ramp = true;
-                external[k] + s * at
-            };
-            ws[k] = s;
-        }
-        *external_ramp = *ramp;
+        self.fill_external(at, external, slopes);
+        let Work { w, ws, .. } = &mut self.work;
         let mut lines_ramp = false;
-        let mut offset = e;
+        let mut offset = self.external;
         for line in &self.lines {
             let c = line.channels();
             lines_ramp |= line.values_at(
@@ -379,13 +361,13 @@ impl HeldSystem {
             offset += c;
         }
         self.work.lines_ramp = lines_ramp;
-        self.work.ramp |= lines_ramp;
+        self.work.ramp = self.work.external_ramp || lines_ramp;
         self.work.ramp
     }
 
-    /// As [`HeldSystem::fill_inputs`] at instant t (h = 0) when `w`, `ws` hold a fill at t:
-    /// only the external inputs' part is written (the lines' values at t are already there).
-    fn refill_external(&mut self, external: &[f64], slopes: &[f64]) {
+    /// The external inputs' part of [`HeldSystem::fill_inputs`] at `at` into the step; alone,
+    /// at `at` = 0, when `w`, `ws` already hold the lines' values at that instant.
+    fn fill_external(&mut self, at: f64, external: &[f64], slopes: &[f64]) {
         let Work {
             w,
             ws,
@@ -395,14 +377,13 @@ impl HeldSystem {
             ..
         } = &mut self.work;
         *external_ramp = false;
-        for (k, x) in external.iter().enumerate() {
+        for (k, x) in external.iter().enumerate().take(self.external) {
             let s = slopes.get(k).copied().unwrap_or(0.0);
             w[k] = if s == 0.0 {
                 *x
             } else {
                 *external_ramp = true;
-                // The same sum fill_inputs forms at the instant (a zero offset).
-                x + s * 0.0
+                x + s * at
             };
             ws[k] = s;
         }
@@ -442,7 +423,7 @@ impl HeldSystem {
         // values at t in w, ws (anything that changes the lines or the state makes them
         // stale).
         if self.work.holds_outputs(t, external) {
-            self.refill_external(external, external_slopes);
+            self.fill_external(0.0, external, external_slopes);
         } else {
             self.fill_inputs(t, 0.0, 0.0, external, external_slopes);
         }
