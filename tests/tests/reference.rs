@@ -3,11 +3,27 @@
 //! decoupler, and the co-simulation's own Richardson limit as the step halves.
 
 use quell_tests::{fmu_dir, root};
+use quell_validate::import::Fmu;
+use quell_validate::metrics::Metrics;
 use quell_validate::reference::reference_metrics;
-use quell_validate::scenario::{RunOptions, Scenario};
+use quell_validate::scenario::{Case, RunOptions, Scenario};
+use std::collections::BTreeMap;
 
 fn load(name: &str) -> Scenario {
     Scenario::load(&root().join("validate/scenarios").join(name)).unwrap()
+}
+
+/// The co-simulated `metric` of `case` at the scenario's step divided by `divisor`.
+fn co_simulated(
+    s: &Scenario,
+    fmus: &BTreeMap<String, Fmu>,
+    case: &Case,
+    metric: &str,
+    divisor: f64,
+) -> Metrics {
+    s.run_case(case, fmus, &RunOptions::at(s.step / divisor))
+        .unwrap()
+        .metrics[metric]
 }
 
 /// Richardson value of a second-order metric from h and h/2.
@@ -52,14 +68,8 @@ fn conical_tank_reference_is_the_limit_of_the_co_simulation_and_meets_the_defaul
     for case in ["imc", "aadc", "maadc"] {
         let c = s.case(case).unwrap();
         let r = &reference_metrics(&s, c, &fmus).unwrap()["tracking"];
-        let h = &s
-            .run_case(c, &fmus, &RunOptions::default())
-            .unwrap()
-            .metrics["tracking"];
-        let h2 = &s
-            .run_case(c, &fmus, &RunOptions::at(s.step / 2.0))
-            .unwrap()
-            .metrics["tracking"];
+        let h = co_simulated(&s, &fmus, c, "tracking", 1.0);
+        let h2 = co_simulated(&s, &fmus, c, "tracking", 2.0);
         for (kind, reference, at_h, half) in [
             ("iae", r.iae, h.iae, h2.iae),
             ("ise", r.ise, h.ise, h2.ise),
@@ -86,11 +96,7 @@ fn the_nonlinear_maadc_loop_reference_is_the_limit_of_the_co_simulation() {
     let fmus = s.import(&fmu_dir()).unwrap();
     let c = s.case("maadc_i").unwrap();
     let r = &reference_metrics(&s, c, &fmus).unwrap()["case_i"];
-    let run = |k: f64| {
-        s.run_case(c, &fmus, &RunOptions::at(s.step / k))
-            .unwrap()
-            .metrics["case_i"]
-    };
+    let run = |k: f64| co_simulated(&s, &fmus, c, "case_i", k);
     let (h2, h4) = (run(2.0), run(4.0));
     for (kind, reference, half, quarter) in [
         ("iae", r.iae, h2.iae, h4.iae),
@@ -118,11 +124,7 @@ fn a_reference_leaves_out_the_controller_a_case_does_not_connect_and_reads_its_d
     let fmus = s.import(&fmu_dir()).unwrap();
     let c = s.case("maadc").unwrap();
     let r = &reference_metrics(&s, c, &fmus).unwrap()["tracking"];
-    let run = |k: f64| {
-        s.run_case(c, &fmus, &RunOptions::at(s.step / k))
-            .unwrap()
-            .metrics["tracking"]
-    };
+    let run = |k: f64| co_simulated(&s, &fmus, c, "tracking", k);
     let (h, h2) = (run(1.0), run(2.0));
     for (kind, reference, at_h, half) in
         [("iae", r.iae, h.iae, h2.iae), ("ise", r.ise, h.ise, h2.ise)]
