@@ -8,7 +8,7 @@
 //! allocates nothing. Φ and Γ₀ always come from the first exponential and Γ₁ from the
 //! second, so results never depend on which durations happen to be cached.
 
-use crate::rows::{row_major, Rows};
+use crate::rows::Rows;
 use nalgebra::DMatrix;
 
 /// Dead-time switching offsets inside a step are rounded to this grid (2⁻⁴⁰ s ≈ 0.9 ps), so
@@ -41,7 +41,8 @@ struct Entry {
     phi: Rows,
     /// Γ₀, n × m.
     gamma0: Rows,
-    /// Γ₁, n × m, row-major (computed the first time a ramp needs it).
+    /// Γ₁, n × m, column by column (computed the first time a ramp needs it): a ramping
+    /// input's column is one contiguous run.
     gamma1: Option<Vec<f64>>,
 }
 
@@ -176,7 +177,7 @@ impl Discretizer {
         };
         if ramp && self.entries[pos].gamma1.is_none() {
             let g1 = foh_ramp(&self.a, &self.b, dt);
-            self.entries[pos].gamma1 = Some(row_major(&g1));
+            self.entries[pos].gamma1 = Some(g1.as_slice().to_vec());
         }
         self.entries[pos].used = self.clock;
         self.last = pos;
@@ -216,7 +217,7 @@ impl Discretizer {
                     if *sk == 0.0 {
                         continue;
                     }
-                    for (o, g) in out.iter_mut().zip(g1[k..].iter().step_by(m)) {
+                    for (o, g) in out.iter_mut().zip(&g1[k * n..(k + 1) * n]) {
                         *o += g * sk;
                     }
                 }
