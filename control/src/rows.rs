@@ -1,7 +1,8 @@
 //! Matrix-vector products for the small, mostly-zero matrices a step multiplies by: the
-//! matrix row-major, or its non-zeros row by row when few enough entries are non-zero (the
-//! matrices of filter cascades and joined loops are mostly exact zeros). Either form sums a
-//! row's products in column order, so the choice changes no value.
+//! matrix row-major, or its non-zeros, rows grouped by how many they have, when few enough
+//! entries are non-zero (the matrices of filter cascades and joined loops are mostly exact
+//! zeros). Either form sums a row's products in column order, so the choice changes no
+//! value.
 
 use nalgebra::DMatrix;
 
@@ -24,11 +25,22 @@ const FIXED_WIDTHS: usize = 16;
 pub(crate) enum Rows {
     /// Every entry, row-major, `cols` to a row.
     Dense { values: Vec<f64>, cols: usize },
-    /// The non-zeros: row i is `entries[ends[i - 1]..ends[i]]`, (column, value) pairs.
-    Sparse {
-        ends: Vec<u32>,
-        entries: Vec<(u32, f64)>,
-    },
+    /// The non-zeros, (column, value) pairs in column order, grouped by how many a row has.
+    Sparse(Box<Sparse>),
+}
+
+/// The non-zeros of a matrix's rows: rows of one to four non-zeros in fixed-size groups
+/// (their sums unroll), longer rows as ranges of `entries`, rows without any apart.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub(crate) struct Sparse {
+    empty: Vec<u32>,
+    one: Vec<(u32, [(u32, f64); 1])>,
+    two: Vec<(u32, [(u32, f64); 2])>,
+    three: Vec<(u32, [(u32, f64); 3])>,
+    four: Vec<(u32, [(u32, f64); 4])>,
+    /// (row, first entry, end of its entries).
+    long: Vec<(u32, u32, u32)>,
+    entries: Vec<(u32, f64)>,
 }
 
 impl Rows {
@@ -55,17 +67,32 @@ impl Rows {
 
     /// The non-zeros of the row-major `m` with `cols` columns, whatever their number.
     pub(crate) fn sparse(m: &[f64], cols: usize) -> Self {
-        let mut ends = Vec::new();
-        let mut entries = Vec::new();
-        for row in m.chunks(cols.max(1)) {
-            for (j, v) in row.iter().enumerate() {
-                if *v != 0.0 {
-                    entries.push((j as u32, *v));
+        fn group<const K: usize>(row: u32, nonzeros: &[(u32, f64)]) -> (u32, [(u32, f64); K]) {
+            (row, std::array::from_fn(|k| nonzeros[k]))
+        }
+        let mut sparse = Sparse::default();
+        for (i, row) in m.chunks(cols.max(1)).enumerate() {
+            let i = i as u32;
+            let nonzeros: Vec<(u32, f64)> = row
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| **v != 0.0)
+                .map(|(j, v)| (j as u32, *v))
+                .collect();
+            match nonzeros.len() {
+                0 => sparse.empty.push(i),
+                1 => sparse.one.push(group(i, &nonzeros)),
+                2 => sparse.two.push(group(i, &nonzeros)),
+                3 => sparse.three.push(group(i, &nonzeros)),
+                4 => sparse.four.push(group(i, &nonzeros)),
+                _ => {
+                    let start = sparse.entries.len() as u32;
+                    sparse.entries.extend_from_slice(&nonzeros);
+                    sparse.long.push((i, start, sparse.entries.len() as u32));
                 }
             }
-            ends.push(entries.len() as u32);
         }
-        Rows::Sparse { ends, entries }
+        Rows::Sparse(Box::new(sparse))
     }
 
     /// out = M·v (one output per row).
@@ -106,16 +133,42 @@ impl Rows {
                     }
                 }
             },
-            Rows::Sparse { ends, entries } => {
-                let mut a = 0;
-                for (o, end) in out.iter_mut().zip(ends) {
-                    let b = *end as usize;
-                    let dot: f64 = entries[a..b].iter().map(|(c, x)| x * v[*c as usize]).sum();
+            Rows::Sparse(m) => {
+                // A row without non-zeros is the empty sum, −0.0 (which adds nothing).
+                if !ADD {
+                    for &i in &m.empty {
+                        out[i as usize] = -0.0;
+                    }
+                }
+                short::<1, ADD>(&m.one, v, out);
+                short::<2, ADD>(&m.two, v, out);
+                short::<3, ADD>(&m.three, v, out);
+                short::<4, ADD>(&m.four, v, out);
+                for &(i, a, b) in &m.long {
+                    let entries = &m.entries[a as usize..b as usize];
+                    let dot: f64 = entries.iter().map(|(c, x)| x * v[*c as usize]).sum();
+                    let o = &mut out[i as usize];
                     *o = if ADD { *o + dot } else { dot };
-                    a = b;
                 }
             }
         }
+    }
+}
+
+/// The sparse product for rows of `K` non-zeros (the same sum, term for term, as an
+/// iterator's: from −0.0, in column order).
+fn short<const K: usize, const ADD: bool>(
+    rows: &[(u32, [(u32, f64); K])],
+    v: &[f64],
+    out: &mut [f64],
+) {
+    for (i, entries) in rows {
+        let mut dot = -0.0;
+        for (c, x) in entries {
+            dot += x * v[*c as usize];
+        }
+        let o = &mut out[*i as usize];
+        *o = if ADD { *o + dot } else { dot };
     }
 }
 
@@ -157,7 +210,7 @@ mod tests {
         );
         let wide = DMatrix::from_fn(3, 20, |i, j| if j == 4 * i { 1.0 } else { 0.0 });
         assert!(
-            matches!(Rows::of(&wide), Rows::Sparse { .. }),
+            matches!(Rows::of(&wide), Rows::Sparse(_)),
             "3 of 60 non-zero"
         );
         let twelve = DMatrix::from_fn(3, 12, |i, j| if j == 4 * i { 1.0 } else { 0.0 });
@@ -219,6 +272,55 @@ mod tests {
                     (0.5 + dot).to_bits(),
                     "width {cols}, row {i}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn sparse_rows_of_every_length_sum_like_the_dense_row_bit_for_bit() {
+        // Row i has i non-zeros (0 to 7: the empty, fixed-size and long groups), some of
+        // them negative, against a vector with zeros of both signs.
+        let cols = 9;
+        let m: Vec<f64> = (0..8 * cols)
+            .map(|k| {
+                let (i, j) = (k / cols, k % cols);
+                if (j + i) % cols < i {
+                    ((k * 7919) % 13) as f64 * 0.37 - 2.0
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        let sparse = Rows::sparse(&m, cols);
+        let dense = Rows::Dense {
+            values: m.clone(),
+            cols,
+        };
+        for v in [
+            vec![0.3, -1.1, 2.5e3, -0.0, 7.0, 0.0, -3.3e-4, 1.0, -9.0],
+            vec![0.0; 9],
+            vec![-0.0; 9],
+        ] {
+            for add in [false, true] {
+                let (mut a, mut b) = (vec![0.5; 8], vec![0.5; 8]);
+                if add {
+                    sparse.add_product(&v, &mut a);
+                    dense.add_product(&v, &mut b);
+                } else {
+                    sparse.product(&v, &mut a);
+                    dense.product(&v, &mut b);
+                }
+                for i in 0..8 {
+                    let dot: f64 = (0..cols)
+                        .filter(|j| m[i * cols + j] != 0.0)
+                        .map(|j| m[i * cols + j] * v[j])
+                        .sum();
+                    let want = if add { 0.5 + dot } else { dot };
+                    assert_eq!(a[i].to_bits(), want.to_bits(), "sparse row {i}, {v:?}");
+                    if dot != 0.0 {
+                        assert_eq!(b[i].to_bits(), want.to_bits(), "dense row {i}, {v:?}");
+                    }
+                }
             }
         }
     }
