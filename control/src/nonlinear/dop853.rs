@@ -438,7 +438,6 @@ impl Dop853 {
         let first = first_step_of(tol, h, first_step)?;
         let n = x.len();
         self.size(n);
-        let finite = |v: &[f64]| v.iter().all(|c| c.is_finite());
         self.x.copy_from_slice(x);
         let mut t = 0.0;
         field(0.0, &self.x, &mut self.k[0]);
@@ -542,6 +541,11 @@ impl Dop853 {
         x.copy_from_slice(&self.x);
         Ok(stats)
     }
+}
+
+/// Whether every component is finite (all of them looked at: no early exit to branch on).
+fn finite(v: &[f64]) -> bool {
+    v.iter().fold(true, |ok, c| ok & c.is_finite())
 }
 
 #[cfg(test)]
