@@ -818,6 +818,12 @@ struct Runner<'a> {
     history: History,
     entering_values: Vec<f64>,
     signal: &'a dyn Fn(usize, f64) -> f64,
+    /// Whether signal k is constant between the `breaks` (see [`simulate_with`]).
+    held: Vec<bool>,
+    /// The breakpoints, sorted.
+    breaks: Vec<f64>,
+    /// The span [from, to) of the held signals' values in `v` (empty: none).
+    held_span: (f64, f64),
     v: Vec<f64>,
     quadratures: &'a [Quadrature],
     probe_values: Vec<f64>,
@@ -836,8 +842,19 @@ impl Runner<'_> {
         let l = &self.linear;
         self.v[..l.states].copy_from_slice(x);
         if self.signals_at.to_bits() != t.to_bits() {
+            let (from, to) = self.held_span;
+            let reuse = from <= t && t < to;
             for k in 0..l.signals {
-                self.v[l.states + k] = (self.signal)(k, t);
+                if !(reuse && self.held[k]) {
+                    self.v[l.states + k] = (self.signal)(k, t);
+                }
+            }
+            if !reuse {
+                let i = self.breaks.partition_point(|b| *b <= t);
+                let from = i
+                    .checked_sub(1)
+                    .map_or(f64::NEG_INFINITY, |j| self.breaks[j]);
+                self.held_span = (from, self.breaks.get(i).copied().unwrap_or(f64::INFINITY));
             }
             self.signals_at = t;
         }
@@ -1397,15 +1414,18 @@ pub fn simulate(
     probes: &[Probe],
     settings: &Settings,
 ) -> Result<Vec<Sample>, ReferenceError> {
-    simulate_with(lp, signal, breakpoints, probes, &[], settings).map(|r| r.samples)
+    simulate_with(lp, signal, breakpoints, &[], probes, &[], settings).map(|r| r.samples)
 }
 
 /// As [`simulate`], also integrating the error integrals `quadratures` (their windows'
-/// ends become interval boundaries).
+/// ends become interval boundaries). A signal k with `held[k]` true changes its value only
+/// at times in `breakpoints` (a constant, a step, a sum of them: constant on each
+/// [bᵢ, bᵢ₊₁)); it is evaluated once per such span instead of at every stage.
 pub fn simulate_with(
     lp: &Loop,
     signal: &dyn Fn(usize, f64) -> f64,
     breakpoints: &[f64],
+    held: &[bool],
     probes: &[Probe],
     quadratures: &[Quadrature],
     settings: &Settings,
@@ -1491,6 +1511,18 @@ pub fn simulate_with(
         groups,
         history,
         signal,
+        held: (0..signals).map(|k| held.get(k) == Some(&true)).collect(),
+        breaks: {
+            let mut b = breakpoints.to_vec();
+            b.sort_by(f64::total_cmp);
+            b
+        },
+        // With no signal held the span is everything, so that no fill looks for one.
+        held_span: if (0..signals).any(|k| held.get(k) == Some(&true)) {
+            (f64::NAN, f64::NAN)
+        } else {
+            (f64::NEG_INFINITY, f64::INFINITY)
+        },
         v: vec![0.0; cols],
         quadratures,
         probe_values: vec![0.0; probe_count],
@@ -1796,6 +1828,7 @@ mod tests {
             &lp,
             &|_, t| if t >= 0.0 { 1.0 } else { 0.0 },
             &[],
+            &[],
             &ones,
             &[Quadrature {
                 signal: 0,
@@ -1819,7 +1852,16 @@ mod tests {
             _ => 3.0,
         };
         let direct = [probes[0], Probe::Signal(0), Probe::Signal(1)];
-        let read = simulate_with(&lp, &step_or, &[], &direct, &quadrature, &settings(2.5)).unwrap();
+        let read = simulate_with(
+            &lp,
+            &step_or,
+            &[],
+            &[],
+            &direct,
+            &quadrature,
+            &settings(2.5),
+        )
+        .unwrap();
         assert_eq!(read.integrals, run.integrals);
         for (a, b) in read.samples.iter().zip(&run.samples) {
             assert_eq!(a.values[..2], b.values[..2], "t = {}", a.t);
@@ -1881,6 +1923,71 @@ mod tests {
     }
 
     #[test]
+    fn a_held_signal_is_evaluated_once_a_span_with_the_same_run_bit_for_bit() {
+        // Signal 0 steps from 1 to 3 at t = 1 (held between its breakpoints); signal 1 is a
+        // sine (evaluated at every stage either way).
+        let lp = Loop {
+            blocks: vec![
+                LtiBlock::plain(lag(2.0, 0.3), vec![0.0], vec![]).unwrap(),
+                LtiBlock::plain(lag(1.0, 0.05), vec![0.0], vec![]).unwrap(),
+            ],
+            feeds: vec![vec![Feed::Signal(0)], vec![Feed::Signal(1)]],
+        };
+        let evaluations = std::cell::Cell::new(0usize);
+        let signal = |k: usize, t: f64| match k {
+            0 => {
+                evaluations.set(evaluations.get() + 1);
+                if t >= 1.0 {
+                    3.0
+                } else {
+                    1.0
+                }
+            }
+            _ => (40.0 * t).sin(),
+        };
+        let probes = [
+            Probe::Input { block: 0, input: 0 },
+            Probe::Output {
+                block: 1,
+                output: 0,
+            },
+        ];
+        let quadrature = [Quadrature {
+            signal: 0,
+            reference: 1,
+            from: 0.0,
+            to: 2.0,
+        }];
+        let run = |held: &[bool]| {
+            evaluations.set(0);
+            let r = simulate_with(
+                &lp,
+                &signal,
+                &[1.0],
+                held,
+                &probes,
+                &quadrature,
+                &settings(2.0),
+            )
+            .unwrap();
+            (r, evaluations.get())
+        };
+        let (every, every_count) = run(&[]);
+        let (held, held_count) = run(&[true, false]);
+        assert_eq!(held.integrals, every.integrals);
+        assert_eq!(held.samples, every.samples);
+        let left = held
+            .samples
+            .iter()
+            .find(|s| s.left)
+            .expect("the jump's left limit");
+        assert_eq!((left.t, left.values[0]), (1.0, 1.0));
+        // Two spans, [0, 1) and [1, 2], and the left limit at the jump.
+        assert!(held_count <= 3, "{held_count} evaluations");
+        assert!(every_count > 100, "{every_count} evaluations");
+    }
+
+    #[test]
     fn an_error_crossing_zero_twenty_times_has_its_integrals_exact_to_1e_11() {
         // e = 0 − s(t) with s = sin 2πt + 0.3 on [0, 10]: |e| kinks twice a period. The
         // integrals from the antiderivatives, piece by piece between the roots of s.
@@ -1909,6 +2016,7 @@ mod tests {
         let run = simulate_with(
             &lp,
             &|_, t| s(t),
+            &[],
             &[],
             &probes,
             &[Quadrature {

@@ -254,6 +254,21 @@ impl Signal {
         }
     }
 
+    /// Whether the value changes only at the times [`Signal::breakpoints`] reports, exactly
+    /// there and constant from each to the next: constants, steps, piecewise-constant
+    /// tables and sums of them. Pulses and square waves are piecewise constant too, but
+    /// their periodic breakpoints are computed apart from the value's own phase arithmetic
+    /// and may differ from its switching instants by rounding, so they are not counted.
+    pub fn changes_only_at_breakpoints(&self) -> bool {
+        match self {
+            Signal::Constant { .. } | Signal::Step { .. } | Signal::PiecewiseConstant { .. } => {
+                true
+            }
+            Signal::Sum { terms } => terms.iter().all(Signal::changes_only_at_breakpoints),
+            _ => false,
+        }
+    }
+
     /// Appends the times in [start, stop] where the value or the slope jumps (at most
     /// `MAX_BREAKPOINTS` in all, the earliest first for periodic signals).
     pub fn breakpoints(&self, start: f64, stop: f64, out: &mut Vec<f64>) {

@@ -364,6 +364,15 @@ pub fn reference_metrics(
         s.breakpoints(scenario.start, scenario.stop, &mut breakpoints);
     }
     let evaluate = |k: usize, t: f64| signal_list[k].1.value(t);
+    // A list cut short at its limit may miss a held signal's change.
+    let held: Vec<bool> = if breakpoints.len() < quell_spec::signal::MAX_BREAKPOINTS {
+        signal_list
+            .iter()
+            .map(|(_, s)| s.changes_only_at_breakpoints())
+            .collect()
+    } else {
+        Vec::new()
+    };
     let settings = Settings {
         start: scenario.start,
         stop: scenario.stop,
@@ -417,6 +426,7 @@ pub fn reference_metrics(
             &lp,
             &evaluate,
             &breakpoints,
+            &held,
             &probes,
             &quadratures,
             &settings,
