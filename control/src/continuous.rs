@@ -364,8 +364,8 @@ pub struct Run {
 /// step mostly fall between the same two samples, and recorded samples never change.
 #[derive(Debug, Clone, Default)]
 struct Cursor {
-    sample: std::cell::Cell<usize>,
-    window: std::cell::Cell<Option<Window>>,
+    sample: usize,
+    window: Option<Window>,
 }
 
 /// The samples a lookup between samples `j` and `j + 1` interpolates, while the history has
@@ -398,9 +398,9 @@ impl History {
     }
 
     /// The last sample with time ≤ s (the right value at a jump), given times[0] ≤ s.
-    fn index(&self, s: f64, cursor: &Cursor) -> usize {
+    fn index(&self, s: f64, cursor: &mut Cursor) -> usize {
         let n = self.times.len();
-        let mut j = cursor.sample.get().min(n - 1);
+        let mut j = cursor.sample.min(n - 1);
         if self.times[j] > s {
             let back = j.saturating_sub(8);
             if self.times[back] <= s {
@@ -420,14 +420,20 @@ impl History {
                 j = self.times.partition_point(|t| *t <= s) - 1;
             }
         }
-        cursor.sample.set(j);
+        cursor.sample = j;
         j
     }
 
     /// The channels `channels` at time `s` (right-continuous at jumps), by Lagrange
     /// interpolation of degree up to [`HISTORY_POINTS`] − 1 on the samples of the smooth
     /// piece that holds `s`.
-    fn at(&self, s: f64, channels: std::ops::Range<usize>, cursor: &Cursor, out: &mut [f64]) {
+    fn at(
+        &self,
+        s: f64,
+        channels: std::ops::Range<usize>,
+        cursor: &mut Cursor,
+        out: &mut [f64],
+    ) {
         let n = self.times.len();
         if n == 0 || s < self.times[0] {
             out.copy_from_slice(&self.initial[channels]);
@@ -439,13 +445,9 @@ impl History {
             out.copy_from_slice(&self.values[j * c + channels.start..j * c + channels.end]);
             return;
         }
-        let window = match cursor.window.get() {
+        let window: &Window = match &mut cursor.window {
             Some(w) if (w.j, w.len) == (j, n) => w,
-            _ => {
-                let w = self.window(j);
-                cursor.window.set(Some(w));
-                w
-            }
+            slot => slot.insert(self.window(j)),
         };
         let (lo, m) = (window.first, window.count);
         let times = &self.times[lo..lo + m];
@@ -860,7 +862,7 @@ impl Runner<'_> {
         }
         if self.delayed_at.to_bits() != t.to_bits() {
             let base = l.states + l.signals;
-            for ((delay, channels), cursor) in self.groups.iter().zip(&self.cursors) {
+            for ((delay, channels), cursor) in self.groups.iter().zip(&mut self.cursors) {
                 let out = &mut self.v[base + channels.start..base + channels.end];
                 self.history.at(t - delay, channels.clone(), cursor, out);
             }
@@ -1611,12 +1613,12 @@ mod tests {
                 h.push(t, &channel(t, t > jump));
             }
         }
-        let cursor = Cursor::default();
+        let mut cursor = Cursor::default();
         let (mut worst, mut inside): (f64, f64) = (0.0, 0.0);
         let mut out = [0.0; 2];
         for k in 0..4000 {
             let s = 0.1 * (k as f64 + 0.5) / 4000.0;
-            h.at(s, 0..2, &cursor, &mut out);
+            h.at(s, 0..2, &mut cursor, &mut out);
             let want = channel(s, s >= jump);
             let error = (out[0] - want[0]).abs().max((out[1] - want[1]).abs());
             worst = worst.max(error);
@@ -1626,7 +1628,7 @@ mod tests {
             }
             // One channel alone reads the same value.
             let mut single = [0.0];
-            h.at(s, 1..2, &cursor, &mut single);
+            h.at(s, 1..2, &mut cursor, &mut single);
             assert_eq!(single[0], out[1], "at {s}");
         }
         // Degree 5 on the same samples is about 5e-6 off.
@@ -1635,7 +1637,7 @@ mod tests {
             worst < 2e-7,
             "error {worst:e} next to the jump and the ends"
         );
-        h.at(-1.0, 0..2, &cursor, &mut out);
+        h.at(-1.0, 0..2, &mut cursor, &mut out);
         assert_eq!(
             out,
             [0.0, 0.0],
@@ -1654,25 +1656,25 @@ mod tests {
             initial: vec![0.0],
             ..History::default()
         };
-        let cursor = Cursor::default();
+        let mut cursor = Cursor::default();
         let mut out = [0.0];
         h.push(0.0, &[cubic(0.0)]);
         h.push(0.1, &[cubic(0.1)]);
-        h.at(0.05, 0..1, &cursor, &mut out);
+        h.at(0.05, 0..1, &mut cursor, &mut out);
         let linear = 0.5 * (cubic(0.0) + cubic(0.1));
         assert!((out[0] - linear).abs() < 1e-15, "two samples: {}", out[0]);
         for k in 2..12 {
             let t = 0.1 * k as f64;
             h.push(t, &[cubic(t)]);
         }
-        h.at(0.05, 0..1, &cursor, &mut out);
+        h.at(0.05, 0..1, &mut cursor, &mut out);
         assert!(
             (out[0] - cubic(0.05)).abs() < 1e-14,
             "twelve samples: {}",
             out[0]
         );
         let mut fresh = [0.0];
-        h.at(0.05, 0..1, &Cursor::default(), &mut fresh);
+        h.at(0.05, 0..1, &mut Cursor::default(), &mut fresh);
         assert_eq!(out, fresh, "a kept window reads as a fresh one");
     }
 

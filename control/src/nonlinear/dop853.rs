@@ -9,7 +9,7 @@
 // The coefficients as published, digit for digit (rounded to f64 by the compiler).
 #![allow(clippy::excessive_precision)]
 
-use super::integrate::{first_step_of, IntegrationError, Stats, Tolerance};
+use super::integrate::{first_n, first_step_of, IntegrationError, Stats, Tolerance};
 
 /// Stages of a step (the thirteenth evaluation, at the new state, starts the next step).
 const STAGES: usize = 12;
@@ -274,7 +274,7 @@ pub struct Dop853 {
 fn stage_state<const S: usize>(k: &[Vec<f64>], x: &[f64], dt: f64, out: &mut [f64]) {
     let n = out.len();
     let row = &A[S];
-    let ks: [&[f64]; S] = std::array::from_fn(|j| &k[j][..n]);
+    let ks: [&[f64]; S] = first_n(k, n);
     let x = &x[..n];
     for i in 0..n {
         let mut acc = 0.0;

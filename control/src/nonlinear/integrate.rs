@@ -296,13 +296,24 @@ const ERROR: [f64; 7] = [
     B5[6] - B4[6],
 ];
 
+/// The first `n` components of each of the first `S` vectors of `k` (a plain loop: built
+/// with `array::from_fn`, each element was a call in the innermost step loop).
+#[inline(always)]
+pub(crate) fn first_n<const S: usize>(k: &[Vec<f64>], n: usize) -> [&[f64]; S] {
+    let mut out: [&[f64]; S] = [&[]; S];
+    for (o, v) in out.iter_mut().zip(k) {
+        *o = &v[..n];
+    }
+    out
+}
+
 /// The state at stage `S`: x + dt·Σ_{j<S} A[S][j]·k_j per component, the terms summed in
 /// stage order from zero (`S` fixed at compile time, so the coefficients are constants and
 /// the loop over stages unrolls).
 fn stage_state<const S: usize>(k: &[Vec<f64>; 7], x: &[f64], dt: f64, out: &mut [f64]) {
     let n = out.len();
     let row = &A[S];
-    let ks: [&[f64]; S] = std::array::from_fn(|j| &k[j][..n]);
+    let ks: [&[f64]; S] = first_n(k, n);
     let x = &x[..n];
     for i in 0..n {
         let mut acc = 0.0;
@@ -317,7 +328,7 @@ fn stage_state<const S: usize>(k: &[Vec<f64>; 7], x: &[f64], dt: f64, out: &mut 
 /// scale_i = atol + rtol·max(|x_i|, |x5_i|).
 fn error_sum(k: &[Vec<f64>; 7], x: &[f64], x5: &[f64], dt: f64, tol: &Tolerance) -> f64 {
     let n = x.len();
-    let ks: [&[f64]; 7] = std::array::from_fn(|j| &k[j][..n]);
+    let ks: [&[f64]; 7] = first_n(k, n);
     let x5 = &x5[..n];
     let mut err = 0.0;
     for i in 0..n {
