@@ -427,13 +427,7 @@ impl History {
     /// The channels `channels` at time `s` (right-continuous at jumps), by Lagrange
     /// interpolation of degree up to [`HISTORY_POINTS`] − 1 on the samples of the smooth
     /// piece that holds `s`.
-    fn at(
-        &self,
-        s: f64,
-        channels: std::ops::Range<usize>,
-        cursor: &mut Cursor,
-        out: &mut [f64],
-    ) {
+    fn at(&self, s: f64, channels: std::ops::Range<usize>, cursor: &mut Cursor, out: &mut [f64]) {
         let n = self.times.len();
         if n == 0 || s < self.times[0] {
             out.copy_from_slice(&self.initial[channels]);
