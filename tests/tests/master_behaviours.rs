@@ -1,11 +1,11 @@
 //! The master on the test FMUs (built by `package_test_fmus` into `target/test-fmus`): every
-//! variable type through connections, FMU-requested stops, Jacobi initialization at t0, and
-//! what is kept when an FMU fails mid-run.
+//! variable type through connections, signals reaching inputs at every change, FMU-requested
+//! stops, Jacobi initialization at t0, and what is kept when an FMU fails mid-run.
 
 use quell_tests::root;
 use quell_validate::import::Fmu;
 use quell_validate::master::{
-    Ending, Experiment, Master, MasterError, Order, Recording, Sample, Sink, Trace, Value,
+    Coupling, Ending, Experiment, Master, MasterError, Order, Recording, Sample, Sink, Trace, Value,
 };
 use quell_validate::signal::Signal;
 
@@ -84,6 +84,56 @@ fn connections_carry_every_variable_type() {
         wrong.to_string().contains("String") && wrong.to_string().contains("Integer"),
         "{wrong}"
     );
+}
+
+#[test]
+fn signals_held_between_their_breakpoints_reach_the_inputs_at_every_change() {
+    // Steps between exchanges (0.35, 0.25, 0.7) and on one (0.5), a Real input and an
+    // Integer one; the master evaluates such signals once a span, so a span ending at the
+    // wrong time would leave an input behind.
+    let fmu = test_fmu("Feedthrough.fmu");
+    let real = Signal::Sum {
+        terms: vec![
+            Signal::Constant { value: 1.0 },
+            Signal::Step {
+                time: 0.35,
+                after: 2.0,
+                before: 0.0,
+            },
+            Signal::Step {
+                time: 0.5,
+                after: -4.0,
+                before: 0.0,
+            },
+        ],
+    };
+    let integer = Signal::PiecewiseConstant {
+        points: vec![[0.0, 1.0], [0.25, 5.0], [0.7, -3.0]],
+    };
+    for coupling in [Coupling::Hold, Coupling::Ramp] {
+        let mut m = Master::new(vec![("a".into(), &fmu)]);
+        m.drive("a.real_continuous_in", real.clone()).unwrap();
+        m.drive("a.int_in", integer.clone()).unwrap();
+        m.record("a.real_continuous_out").unwrap();
+        m.record("a.int_out").unwrap();
+        let e = Experiment {
+            recording: Recording::AfterExchange,
+            coupling,
+            ..Experiment::new(0.0, 1.0, 0.1)
+        };
+        let mut s = Samples::default();
+        m.run(&e, &mut s).unwrap();
+        assert_eq!(s.rows.len(), 11);
+        for (t, row) in &s.rows {
+            assert_eq!(
+                row[0],
+                Sample::Real(real.value(*t)),
+                "t = {t}, {coupling:?}"
+            );
+            let want = integer.value(*t) as i32;
+            assert_eq!(row[1], Sample::Integer(want), "t = {t}, {coupling:?}");
+        }
+    }
 }
 
 #[test]

@@ -39,7 +39,7 @@
 //! failure ends it with an error; the rows recorded so far are in the sink.
 
 use crate::import::{CallError, Fmu, Instance};
-use crate::signal::Signal;
+use crate::signal::{Signal, MAX_BREAKPOINTS};
 use quell_modeldescription::{Causality, ScalarType, ScalarVariable, Variability};
 use std::collections::BTreeSet;
 
@@ -814,6 +814,46 @@ fn must_set(last: Option<LastSet>, value: f64, slope: Option<f64>) -> (bool, boo
     }
 }
 
+/// A signal driving an input, in a run.
+struct Drive {
+    /// Its index in the master's signals.
+    index: usize,
+    /// Whether its input ramps.
+    ramps: bool,
+    /// (t, value at t) of the last secant's far end (t NaN: none).
+    ahead: (f64, f64),
+    /// What its input was last set to.
+    set: Option<LastSet>,
+    /// Its value and slope at the current exchange.
+    now: (f64, Option<f64>),
+    /// Whether the signal changes only at `breaks` ([`Signal::changes_only_at_breakpoints`]).
+    held: bool,
+    /// The times where the signal changes, sorted (for a held one).
+    breaks: Vec<f64>,
+    /// The span [from, to) between two breaks that holds the last exchange, when that one
+    /// found the input already set: the exchanges in it have nothing to evaluate or set.
+    quiet: (f64, f64),
+}
+
+impl Drive {
+    /// Whether the exchange at `t` has nothing to do (see [`Drive::quiet`]).
+    fn is_quiet(&self, t: f64) -> bool {
+        self.quiet.0 <= t && t < self.quiet.1
+    }
+
+    /// Records that the exchange at `t` found the input already set: quiet until the next
+    /// break, for a signal that changes only at its breaks.
+    fn settled(&mut self, t: f64) {
+        if self.held {
+            let i = self.breaks.partition_point(|b| *b <= t);
+            let from = i
+                .checked_sub(1)
+                .map_or(f64::NEG_INFINITY, |j| self.breaks[j]);
+            self.quiet = (from, self.breaks.get(i).copied().unwrap_or(f64::INFINITY));
+        }
+    }
+}
+
 /// One run's state.
 struct Run<'m, 'a> {
     m: &'m Master<'a>,
@@ -823,14 +863,9 @@ struct Run<'m, 'a> {
     transfers: Vec<Transfer>,
     /// Per connection transfer, what its target was last set to.
     transfer_set: Vec<Option<LastSet>>,
-    signals: Vec<(usize, bool)>,
-    /// Per signal, (t, value at t) of the last secant's far end (t NaN: none).
-    signal_ahead: Vec<(f64, f64)>,
-    /// Per signal, what its input was last set to.
-    signal_set: Vec<Option<LastSet>>,
-    /// Per signal, its value and slope at the current exchange.
-    signal_now: Vec<(f64, Option<f64>)>,
-    /// The time of the current exchange's `signal_now` (NaN: none yet).
+    /// The signals driving inputs of FMUs that take part.
+    signals: Vec<Drive>,
+    /// The time of the current exchange's [`Drive::now`] (NaN: none yet).
     signal_now_at: f64,
     /// The Real signals grouped by FMU; the others are set one by one.
     signal_groups: Vec<SignalGroup>,
@@ -887,16 +922,36 @@ impl<'m, 'a> Run<'m, 'a> {
                 }
             })
             .collect();
-        let signals: Vec<(usize, bool)> = (0..m.signals.len())
+        let signals: Vec<Drive> = (0..m.signals.len())
             .filter(|&i| needed[m.signals[i].0.fmu])
-            .map(|i| (i, ramps(m.signals[i].0)))
+            .map(|i| {
+                let signal = &m.signals[i].1;
+                let mut breaks = Vec::new();
+                let mut held = signal.changes_only_at_breakpoints();
+                if held {
+                    signal.breakpoints(e.start, e.stop, &mut breaks);
+                    // A list cut short at its limit may miss a change.
+                    held = breaks.len() < MAX_BREAKPOINTS;
+                    breaks.sort_by(f64::total_cmp);
+                }
+                Drive {
+                    index: i,
+                    ramps: ramps(m.signals[i].0),
+                    ahead: (f64::NAN, 0.0),
+                    set: None,
+                    now: (0.0, None),
+                    held,
+                    breaks,
+                    quiet: (f64::NAN, f64::NAN),
+                }
+            })
             .collect();
         let sources: Vec<Source> = m
             .record
             .iter()
             .map(|(_, port)| {
                 if let Some(i) = m.signals.iter().position(|(p, _, _)| p == port) {
-                    Source::Signal(i, port.ty, signals.iter().position(|(j, _)| *j == i))
+                    Source::Signal(i, port.ty, signals.iter().position(|d| d.index == i))
                 } else if let Some(c) = m.connections.iter().find(|c| c.target == *port) {
                     if needed[port.fmu] {
                         Source::Port(*port)
@@ -909,8 +964,8 @@ impl<'m, 'a> Run<'m, 'a> {
             })
             .collect();
         let mut signal_groups: Vec<SignalGroup> = Vec::new();
-        for (k, &(i, _)) in signals.iter().enumerate() {
-            let port = m.signals[i].0;
+        for (k, d) in signals.iter().enumerate() {
+            let port = m.signals[d.index].0;
             if port.ty != TypeKey::Real {
                 continue;
             }
@@ -966,9 +1021,6 @@ impl<'m, 'a> Run<'m, 'a> {
             needed,
             transfer_set: vec![None; transfers.len()],
             transfers,
-            signal_ahead: vec![(f64::NAN, 0.0); signals.len()],
-            signal_set: vec![None; signals.len()],
-            signal_now: vec![(0.0, None); signals.len()],
             signal_now_at: f64::NAN,
             signal_groups,
             signals,
@@ -1212,22 +1264,27 @@ impl<'m, 'a> Run<'m, 'a> {
     /// `ramp`): per FMU one call for the Real values that change and one for the slopes.
     fn set_signals(&mut self, t: f64, ramp: bool) -> Result<(), MasterError> {
         let h = self.e.step;
+        let m = self.m;
         for k in 0..self.signals.len() {
-            let (i, ramps) = self.signals[k];
-            let (port, signal, _) = &self.m.signals[i];
+            let d = &mut self.signals[k];
+            if d.is_quiet(t) {
+                continue;
+            }
+            let (port, signal, _) = &m.signals[d.index];
             // The value the last step's secant evaluated, when it was taken at this t.
-            let value = match self.signal_ahead[k] {
+            let value = match d.ahead {
                 (at, v) if at.to_bits() == t.to_bits() => v,
                 _ => signal.value(t),
             };
-            let slope = (ramp && ramps).then(|| {
+            let slope = (ramp && d.ramps).then(|| {
                 let (slope, ahead) = signal.step_slope_from(t, h, value);
-                self.signal_ahead[k] = ahead.map_or((f64::NAN, 0.0), |v| (t + h, v));
+                d.ahead = ahead.map_or((f64::NAN, 0.0), |v| (t + h, v));
                 slope
             });
-            self.signal_now[k] = (value, slope);
+            d.now = (value, slope);
             if port.ty != TypeKey::Real {
-                if !must_set(self.signal_set[k], value, None).0 {
+                if !must_set(d.set, value, None).0 {
+                    d.settled(t);
                     continue;
                 }
                 let inst = self.inst(port.fmu);
@@ -1237,7 +1294,7 @@ impl<'m, 'a> Run<'m, 'a> {
                     TypeKey::Real | TypeKey::String => unreachable!("refused in drive()"),
                 };
                 self.check(port.fmu, t, r)?;
-                self.signal_set[k] = Some(LastSet::after(None, value, None, false));
+                self.signals[k].set = Some(LastSet::after(None, value, None, false));
             }
         }
         self.signal_now_at = t;
@@ -1256,10 +1313,19 @@ impl<'m, 'a> Run<'m, 'a> {
         g.slope_vrs.clear();
         g.slopes.clear();
         for &k in &g.members {
-            let vr = self.m.signals[self.signals[k].0].0.vr;
-            let (value, slope) = self.signal_now[k];
-            let last = self.signal_set[k];
+            let d = &mut self.signals[k];
+            if d.is_quiet(t) {
+                continue;
+            }
+            let vr = self.m.signals[d.index].0.vr;
+            let (value, slope) = d.now;
+            let last = d.set;
             let (set_value, set_slope) = must_set(last, value, slope);
+            // Settled only once its slope was taken, if it ramps (the first exchange has
+            // none).
+            if !set_value && !set_slope && (slope.is_some() || !d.ramps) {
+                d.settled(t);
+            }
             if set_value {
                 g.vrs.push(vr);
                 g.values.push(value);
@@ -1268,7 +1334,7 @@ impl<'m, 'a> Run<'m, 'a> {
                 g.slope_vrs.push(vr);
                 g.slopes.push(slope);
             }
-            self.signal_set[k] = Some(LastSet::after(last, value, slope, set_slope));
+            d.set = Some(LastSet::after(last, value, slope, set_slope));
         }
         let inst = self.inst(g.fmu);
         if !g.vrs.is_empty() {
@@ -1450,7 +1516,7 @@ impl<'m, 'a> Run<'m, 'a> {
                     let v = match drive {
                         // The value the exchange at t just set (the same evaluation).
                         Some(d) if !left && self.signal_now_at.to_bits() == t.to_bits() => {
-                            self.signal_now[*d].0
+                            self.signals[*d].now.0
                         }
                         _ => {
                             let at = if left { t.next_down() } else { t };
