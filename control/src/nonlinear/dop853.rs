@@ -384,6 +384,7 @@ impl Dop853 {
     /// third-order estimates), ≤ 1 to accept.
     fn error(&self, dt: f64, tol: &Tolerance, controlled: &[bool]) -> f64 {
         let n = self.x.len();
+        let ks: [&[f64]; STAGES + 1] = first_n(&self.k, n);
         let (mut e5, mut e3) = (0.0, 0.0);
         let mut counted = 0usize;
         for i in 0..n {
@@ -393,8 +394,8 @@ impl Dop853 {
             counted += 1;
             let (mut a, mut b) = (0.0, 0.0);
             for s in ERROR_STAGES {
-                a += E5[s] * self.k[s][i];
-                b += E3[s] * self.k[s][i];
+                a += E5[s] * ks[s][i];
+                b += E3[s] * ks[s][i];
             }
             let scale = tol.atol + tol.rtol * self.x[i].abs().max(self.x8[i].abs());
             e5 += (a / scale).powi(2);
@@ -482,14 +483,16 @@ impl Dop853 {
                 let tau = if last && *c == 1.0 { h } else { t + dt * c };
                 field(tau, &self.stage, &mut self.k[s]);
             }
+            let ks: [&[f64]; STAGES] = first_n(&self.k, n);
+            let (x, x8) = (&self.x[..n], &mut self.x8[..n]);
             for i in 0..n {
                 let mut acc = 0.0;
                 for (s, b) in B.iter().enumerate() {
                     if *b != 0.0 {
-                        acc += b * self.k[s][i];
+                        acc += b * ks[s][i];
                     }
                 }
-                self.x8[i] = self.x[i] + dt * acc;
+                x8[i] = x[i] + dt * acc;
             }
             let end = if last { h } else { t + dt };
             let ok = finite(&self.x8);
