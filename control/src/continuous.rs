@@ -518,10 +518,18 @@ fn interpolate(
         weights[a] *= suffix;
         suffix *= s - times[a];
     }
+    // Each sample's channels as one slice of the channels' count, so that the sums below
+    // index within known lengths.
+    let c = out.len();
+    let mut rows: [&[f64]; HISTORY_POINTS] = [&[]; HISTORY_POINTS];
+    for (a, row) in rows.iter_mut().enumerate().take(m) {
+        *row = &values[a * stride..a * stride + c];
+    }
+    let rows = &rows[..m];
     for (k, o) in out.iter_mut().enumerate() {
         let mut sum = 0.0;
-        for (a, w) in weights.iter().enumerate() {
-            sum += w * values[a * stride + k];
+        for (w, row) in weights.iter().zip(rows) {
+            sum += w * row[k];
         }
         *o = sum;
     }
