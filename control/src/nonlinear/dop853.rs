@@ -387,7 +387,7 @@ impl Dop853 {
         let ks: [&[f64]; STAGES + 1] = first_n(&self.k, n);
         let (mut e5, mut e3) = (0.0, 0.0);
         let mut counted = 0usize;
-        for i in 0..n {
+        for (i, (x, x8)) in self.x.iter().zip(&self.x8[..n]).enumerate() {
             if controlled.get(i) == Some(&false) {
                 continue;
             }
@@ -397,7 +397,7 @@ impl Dop853 {
                 a += E5[s] * ks[s][i];
                 b += E3[s] * ks[s][i];
             }
-            let scale = tol.atol + tol.rtol * self.x[i].abs().max(self.x8[i].abs());
+            let scale = tol.atol + tol.rtol * x.abs().max(x8.abs());
             e5 += (a / scale).powi(2);
             e3 += (b / scale).powi(2);
         }
