@@ -187,6 +187,15 @@ fn dense<const K: usize, const ADD: bool>(values: &[f64], v: &[f64], out: &mut [
 mod tests {
     use super::*;
 
+    /// out += M·v if `add`, else out = M·v.
+    fn apply(m: &Rows, v: &[f64], add: bool, out: &mut [f64]) {
+        if add {
+            m.add_product(v, out);
+        } else {
+            m.product(v, out);
+        }
+    }
+
     #[test]
     fn both_forms_give_the_same_products_bit_for_bit() {
         let m = DMatrix::from_row_slice(
@@ -221,13 +230,8 @@ mod tests {
         let v = [0.1, -2.0, 3.3, 1e5, -0.7];
         for add in [false, true] {
             let (mut a, mut b) = ([1.0, 2.0, 3.0, 4.0], [1.0, 2.0, 3.0, 4.0]);
-            if add {
-                dense.add_product(&v, &mut a);
-                sparse.add_product(&v, &mut b);
-            } else {
-                dense.product(&v, &mut a);
-                sparse.product(&v, &mut b);
-            }
+            apply(&dense, &v, add, &mut a);
+            apply(&sparse, &v, add, &mut b);
             let want: Vec<f64> = (0..4)
                 .map(|i| {
                     let dot: f64 = (0..5).map(|j| m[(i, j)] * v[j]).sum();
@@ -303,13 +307,8 @@ mod tests {
         ] {
             for add in [false, true] {
                 let (mut a, mut b) = (vec![0.5; 8], vec![0.5; 8]);
-                if add {
-                    sparse.add_product(&v, &mut a);
-                    dense.add_product(&v, &mut b);
-                } else {
-                    sparse.product(&v, &mut a);
-                    dense.product(&v, &mut b);
-                }
+                apply(&sparse, &v, add, &mut a);
+                apply(&dense, &v, add, &mut b);
                 for i in 0..8 {
                     let dot: f64 = (0..cols)
                         .filter(|j| m[i * cols + j] != 0.0)
