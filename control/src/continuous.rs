@@ -854,11 +854,7 @@ impl Runner<'_> {
                 }
             }
             if !reuse {
-                let i = self.breaks.partition_point(|b| *b <= t);
-                let from = i
-                    .checked_sub(1)
-                    .map_or(f64::NEG_INFINITY, |j| self.breaks[j]);
-                self.held_span = (from, self.breaks.get(i).copied().unwrap_or(f64::INFINITY));
+                self.held_span = span_between(&self.breaks, t);
             }
             self.signals_at = t;
         }
@@ -1407,6 +1403,15 @@ fn discontinuities(lp: &Loop, settings: &Settings, breakpoints: &[f64]) -> Vec<f
     all
 }
 
+/// The span [from, to) between consecutive `breaks` (sorted) that holds `t`: from the last
+/// break at or before `t` (−∞ if none) to the first after it (+∞ if none). A signal that
+/// changes only at its breaks is constant on it.
+pub fn span_between(breaks: &[f64], t: f64) -> (f64, f64) {
+    let i = breaks.partition_point(|b| *b <= t);
+    let from = i.checked_sub(1).map_or(f64::NEG_INFINITY, |j| breaks[j]);
+    (from, breaks.get(i).copied().unwrap_or(f64::INFINITY))
+}
+
 /// Integrates `lp` from `settings.start` to `settings.stop` and returns the probes' samples:
 /// at every history point (at most the spacing apart) and both one-sided values at every
 /// discontinuity. `signal(k, t)` evaluates signal k; `breakpoints` are the times where a
@@ -1924,6 +1929,17 @@ mod tests {
             last.values[0],
             y2(3.0)
         );
+    }
+
+    #[test]
+    fn a_span_between_breaks_starts_at_a_break_and_ends_before_the_next() {
+        let inf = f64::INFINITY;
+        let breaks = [1.0, 2.0];
+        assert_eq!(span_between(&breaks, 0.5), (-inf, 1.0));
+        assert_eq!(span_between(&breaks, 1.0), (1.0, 2.0));
+        assert_eq!(span_between(&breaks, 1.999), (1.0, 2.0));
+        assert_eq!(span_between(&breaks, 2.0), (2.0, inf));
+        assert_eq!(span_between(&[], 7.0), (-inf, inf));
     }
 
     #[test]

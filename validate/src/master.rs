@@ -845,11 +845,7 @@ impl Drive {
     /// break, for a signal that changes only at its breaks.
     fn settled(&mut self, t: f64) {
         if self.held {
-            let i = self.breaks.partition_point(|b| *b <= t);
-            let from = i
-                .checked_sub(1)
-                .map_or(f64::NEG_INFINITY, |j| self.breaks[j]);
-            self.quiet = (from, self.breaks.get(i).copied().unwrap_or(f64::INFINITY));
+            self.quiet = quell_control::continuous::span_between(&self.breaks, t);
         }
     }
 }
