@@ -244,21 +244,13 @@ impl DelayLine {
                     &self.values[s * c..(s + 1) * c],
                     &self.slopes[s * c..(s + 1) * c],
                 );
-                let mut ramp = false;
-                for ((value, slope), (vk, dk)) in values
-                    .iter_mut()
-                    .zip(slopes.iter_mut())
-                    .zip(v.iter().zip(d))
-                {
-                    *value = if *dk == 0.0 {
-                        *vk
-                    } else {
-                        ramp = true;
-                        vk + dk * elapsed
-                    };
-                    *slope = *dk;
+                // A line carries one or two channels far more often than more: at a width
+                // known here the copies are moves, not library calls.
+                match c {
+                    1 => delayed_fixed::<1>(v, d, elapsed, values, slopes),
+                    2 => delayed_fixed::<2>(v, d, elapsed, values, slopes),
+                    _ => delayed(v, d, elapsed, values, slopes),
                 }
-                ramp
             }
         }
     }
@@ -294,6 +286,48 @@ impl DelayLine {
             self.len -= 1;
         }
     }
+}
+
+/// Writes the values `v` moved along their slopes `d` for `elapsed` into `values` (a held
+/// one exactly, not as v + 0·elapsed) and the slopes into `slopes`; returns whether any
+/// slope is non-zero.
+#[inline(always)]
+fn delayed(v: &[f64], d: &[f64], elapsed: f64, values: &mut [f64], slopes: &mut [f64]) -> bool {
+    let mut ramp = false;
+    for ((value, slope), (vk, dk)) in values
+        .iter_mut()
+        .zip(slopes.iter_mut())
+        .zip(v.iter().zip(d))
+    {
+        *value = if *dk == 0.0 {
+            *vk
+        } else {
+            ramp = true;
+            vk + dk * elapsed
+        };
+        *slope = *dk;
+    }
+    ramp
+}
+
+/// [`delayed`] for exactly `C` channels.
+#[inline(always)]
+fn delayed_fixed<const C: usize>(
+    v: &[f64],
+    d: &[f64],
+    elapsed: f64,
+    values: &mut [f64],
+    slopes: &mut [f64],
+) -> bool {
+    let (Some(v), Some(d), Some(values), Some(slopes)) = (
+        v.first_chunk::<C>(),
+        d.first_chunk::<C>(),
+        values.first_chunk_mut::<C>(),
+        slopes.first_chunk_mut::<C>(),
+    ) else {
+        return delayed(v, d, elapsed, values, slopes);
+    };
+    delayed(v, d, elapsed, values, slopes)
 }
 
 impl Persist for DelayLine {
