@@ -1,6 +1,7 @@
 //! The master on the test FMUs (built by `package_test_fmus` into `target/test-fmus`): every
 //! variable type through connections, signals reaching inputs at every change, FMU-requested
-//! stops, Jacobi initialization at t0, and what is kept when an FMU fails mid-run.
+//! stops, Jacobi initialization at t0, what is kept when an FMU fails mid-run, and FMUs
+//! that take no part when all that is recorded of them is fixed.
 
 use quell_tests::root;
 use quell_validate::import::Fmu;
@@ -226,4 +227,49 @@ fn the_step_count_is_bounded_before_anything_runs() {
         ..Experiment::new(0.0, 1e12, 1.0)
     };
     assert_eq!(e.steps().unwrap(), 1_000_000_000_000);
+}
+
+#[test]
+fn an_fmu_whose_recorded_values_are_all_fixed_takes_no_part() {
+    // The stair panics at its first step if it is stepped; what is recorded of it (a
+    // parameter) and of the other FMU (inputs that nothing drives, one given a value) the
+    // master knows without running either.
+    let stair = test_fmu("Stair.fmu");
+    let feed = test_fmu("Feedthrough.fmu");
+    let mut m = Master::new(vec![("stair".into(), &stair), ("b".into(), &feed)]);
+    m.parameter("stair.panic_at", Value::Real(0.0)).unwrap();
+    m.parameter("stair.end", Value::Real(7.5)).unwrap();
+    m.parameter("b.real_discrete_in", Value::Integer(3))
+        .unwrap();
+    for name in ["stair.end", "b.real_discrete_in", "b.real_continuous_in"] {
+        m.record(name).unwrap();
+    }
+    let mut trace = Trace::default();
+    let outcome = m.run(&Experiment::new(0.0, 1.0, 0.1), &mut trace).unwrap();
+    assert!(matches!(outcome.ending, Ending::Completed), "{outcome:?}");
+    assert_eq!(trace.time().len(), 11);
+    for (name, value) in [
+        ("stair.end", 7.5),
+        ("b.real_discrete_in", 3.0),
+        ("b.real_continuous_in", 0.0),
+    ] {
+        let column = trace.column(name).unwrap();
+        assert!(column.iter().all(|v| *v == value), "{name}: {column:?}");
+    }
+    // Recording an output makes its FMU run; the input it was given reads the same from it.
+    m.record("b.real_discrete_out").unwrap();
+    let mut trace = Trace::default();
+    m.run(&Experiment::new(0.0, 1.0, 0.1), &mut trace).unwrap();
+    let out = trace.column("b.real_discrete_out").unwrap();
+    let held = trace.column("b.real_discrete_in").unwrap();
+    assert!(
+        out.iter().chain(&held).all(|v| *v == 3.0),
+        "{out:?} {held:?}"
+    );
+    // And a stepped stair panics at once.
+    m.record("stair.counter").unwrap();
+    let err = m
+        .run(&Experiment::new(0.0, 1.0, 0.1), &mut Trace::default())
+        .unwrap_err();
+    assert!(err.to_string().contains("stair"), "{err}");
 }

@@ -420,6 +420,9 @@ enum Source {
     /// The value of signal `i` (an input driven by it); the index of its drive among the
     /// run's signals, if its FMU takes part (its value at an exchange is kept there).
     Signal(usize, TypeKey, Option<usize>),
+    /// A Real input that nothing drives or a parameter, of an FMU that does not take part:
+    /// its value for the whole run (see [`Master::fixed_value`]).
+    Constant(f64),
 }
 
 /// A co-simulation set up from named FMUs.
@@ -661,8 +664,36 @@ impl<'a> Master<'a> {
         }
     }
 
+    /// The value a Real variable holds for the whole run without its FMU taking part: an
+    /// input that no signal drives and no connection feeds, or a parameter (not a
+    /// calculated one). That is the last parameter value the run gives it, or else its start
+    /// value (which FMI 2.0 requires of both). None for anything else.
+    fn fixed_value(&self, port: Port) -> Option<f64> {
+        if port.ty != TypeKey::Real
+            || self.signals.iter().any(|(p, _, _)| *p == port)
+            || self.connections.iter().any(|c| c.target == port)
+        {
+            return None;
+        }
+        let variable = self.variable(port)?;
+        if !matches!(
+            variable.causality(),
+            Causality::Input | Causality::Parameter
+        ) {
+            return None;
+        }
+        let parameter = self.parameters.iter().rev().find(|(p, _, _)| *p == port);
+        match parameter {
+            Some((_, Value::Real(x), _)) => Some(*x),
+            Some((_, Value::Integer(x), _)) => Some(*x as f64),
+            Some(_) => None,
+            None => variable.real.as_ref().and_then(|r| r.start),
+        }
+    }
+
     /// The FMUs that must run: those with a recorded variable the master cannot know by
-    /// itself, and those whose outputs feed one that runs.
+    /// itself (from a signal, a connection's source or [`Master::fixed_value`]), and those
+    /// whose outputs feed one that runs.
     fn needed(&self) -> Vec<bool> {
         if self.record.is_empty() {
             // Nothing to record: run everything that is set up (a run for its side effects,
@@ -672,7 +703,8 @@ impl<'a> Master<'a> {
         let mut needed = vec![false; self.fmus.len()];
         for (_, port) in &self.record {
             let known = self.signals.iter().any(|(p, _, _)| p == port)
-                || self.connections.iter().any(|c| c.target == *port);
+                || self.connections.iter().any(|c| c.target == *port)
+                || self.fixed_value(*port).is_some();
             if !known {
                 needed[port.fmu] = true;
             }
@@ -948,6 +980,8 @@ impl<'m, 'a> Run<'m, 'a> {
             .map(|(_, port)| {
                 if let Some(i) = m.signals.iter().position(|(p, _, _)| p == port) {
                     Source::Signal(i, port.ty, signals.iter().position(|d| d.index == i))
+                } else if let Some(v) = m.fixed_value(*port).filter(|_| !needed[port.fmu]) {
+                    Source::Constant(v)
                 } else if let Some(c) = m.connections.iter().find(|c| c.target == *port) {
                     if needed[port.fmu] {
                         Source::Port(*port)
@@ -1525,6 +1559,7 @@ impl<'m, 'a> Run<'m, 'a> {
                         _ => real(slot, v),
                     }
                 }
+                Source::Constant(v) => real(slot, *v),
                 Source::Port(port) => {
                     let inst = self.inst(port.fmu);
                     *slot = match port.ty {
